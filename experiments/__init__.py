@@ -1,0 +1,1 @@
+"""Closed-loop MCL experiments: scenarios, drivers, disturbances, metrics, sweeps and report figures."""

@@ -1,0 +1,1 @@
+"""Benchmarks of the localization package, printed as tables: ``python -m localization.bench``."""

@@ -1,0 +1,63 @@
+"""Print the localization benchmarks on a map (the Stata basement by default): ``python -m localization.bench``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+
+import numba
+import numpy as np
+
+from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
+from localization.bench.table import format_table
+from localization.map_search import MapNotFoundError, load_map
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m localization.bench", description=__doc__)
+    parser.add_argument("--map", default="stata_basement", help="map name on the search path, or a YAML path")
+    parser.add_argument("--poses", type=int, default=10_000, help="random free poses per call")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    try:
+        grid = load_map(args.map)
+    except MapNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rng = np.random.default_rng(args.seed)
+    print(f"map {grid.name}: {grid.width} x {grid.height} cells, {int(grid.free.sum())} free, {grid.resolution} m")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"numba {numba.__version__}, numpy {np.__version__}"
+    )
+    print(
+        f"\nRay casting: {args.poses} random free poses x {BEAMS} beams over {FIELD_OF_VIEW_RAD} rad, "
+        f"max range {MAX_RANGE_M} m"
+    )
+    rows = bench_raycast(grid, rng, num_poses=args.poses)
+    print(
+        format_table(
+            rows,
+            [
+                ("method", "method", "s"),
+                ("build_s", "build s", ".2f"),
+                ("cached_start_s", "cached start s", ".2f"),
+                ("memory_mb", "memory MB", ".1f"),
+                ("mrays_per_s_1t", "Mrays/s 1 thread", ".1f"),
+                ("mrays_per_s_2t", "Mrays/s 2 threads", ".1f"),
+            ],
+        )
+    )
+    fastest = max(rows, key=lambda r: r["mrays_per_s_2t"])
+    marching = next(r for r in rows if r["method"] == "ray_marching")
+    print(
+        f"fastest: {fastest['method']} at {fastest['mrays_per_s_2t']:.1f} M rays/s on 2 threads, "
+        f"{fastest['mrays_per_s_2t'] / marching['mrays_per_s_2t']:.1f}x ray marching"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""Ray casting benchmark: build time, memory and millions of rays per second of each range method."""
+
+from __future__ import annotations
+
+import time
+
+import numba
+import numpy as np
+
+from localization.raycast import RANGE_METHODS, range_method
+
+BEAMS = 100
+FIELD_OF_VIEW_RAD = 4.71
+MAX_RANGE_M = 10.0
+
+
+def random_free_poses(grid, count, rng):
+    """Poses uniformly spread over the free cells of ``grid``, ``(count, 3)``: position anywhere in the cell."""
+    rows, cols = np.nonzero(grid.free)
+    pick = rng.integers(0, rows.size, count)
+    cells = np.column_stack([cols[pick], rows[pick]]) + rng.uniform(0.0, 1.0, (count, 2))
+    return np.column_stack([grid.grid_to_world(cells), rng.uniform(-np.pi, np.pi, count)])
+
+
+def _rays_per_second(method, poses, angles, min_seconds=0.5):
+    method.ranges(poses[:8], angles)  # compile or load from numba's cache outside the timing
+    calls, started = 0, time.perf_counter()
+    while True:
+        method.ranges(poses, angles)
+        calls += 1
+        elapsed = time.perf_counter() - started
+        if elapsed >= min_seconds:
+            return calls * poses.shape[0] * angles.shape[0] / elapsed
+
+
+def bench_raycast(grid, rng, num_poses=10_000, threads=(1, 2)):
+    """Measure each range method on ``grid``.
+
+    Returns
+    -------
+    list of dict
+        One row per method: ``method``, ``build_s`` (construction, table build included when not cached),
+        ``cached_start_s`` (a second construction), ``memory_mb``, and ``mrays_per_s_<k>t`` per thread count.
+    """
+    poses = random_free_poses(grid, num_poses, rng)
+    angles = np.linspace(-FIELD_OF_VIEW_RAD / 2, FIELD_OF_VIEW_RAD / 2, BEAMS)
+    rows = []
+    for name in RANGE_METHODS:
+        options = {"cache": False} if name == "lookup" else {}
+        started = time.perf_counter()
+        method = range_method(grid, name, max_range=MAX_RANGE_M, **options)
+        build_s = time.perf_counter() - started
+        row = {"method": name, "build_s": build_s, "memory_mb": method.nbytes / 1e6}
+        if name == "lookup":
+            range_method(grid, name, max_range=MAX_RANGE_M)  # writes the cache if it is missing
+            started = time.perf_counter()
+            method = range_method(grid, name, max_range=MAX_RANGE_M)
+            row["cached_start_s"] = time.perf_counter() - started
+        default_threads = numba.get_num_threads()
+        try:
+            for k in threads:
+                numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
+                row[f"mrays_per_s_{k}t"] = _rays_per_second(method, poses, angles) / 1e6
+        finally:
+            numba.set_num_threads(default_threads)
+        rows.append(row)
+    return rows

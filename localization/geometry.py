@@ -1,0 +1,147 @@
+"""SE(2) pose algebra shared by the filter and the simulator.
+
+Poses are float64 arrays ``[x, y, theta]`` of shape ``(3,)`` or ``(N, 3)``, in metres and radians. Headings are
+wrapped to ``[-pi, pi)`` by :func:`wrap_angle`, the one wrapping function of the project.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+def wrap_angle(angle):
+    """Wrap angles to ``[-pi, pi)``.
+
+    Parameters
+    ----------
+    angle : float or ndarray
+        Angles in radians, any shape.
+
+    Returns
+    -------
+    float or ndarray
+        The same angles in ``[-pi, pi)``, same shape.
+    """
+    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, TWO_PI) - np.pi
+    # np.mod can return exactly 2*pi for inputs a hair below a multiple of 2*pi, which lands on +pi.
+    wrapped = np.where(wrapped >= np.pi, wrapped - TWO_PI, wrapped)
+    return wrapped if wrapped.ndim else float(wrapped)
+
+
+def compose(a, b):
+    """Compose poses: ``a (+) b``, the pose ``b`` given in the frame of ``a``, expressed in ``a``'s parent frame.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (3,) or (N, 3)
+        Poses; broadcast against each other.
+
+    Returns
+    -------
+    ndarray, shape (3,) or (N, 3)
+        The composed pose(s), heading wrapped.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    cos_t, sin_t = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + cos_t * b[..., 0] - sin_t * b[..., 1]
+    y = a[..., 1] + sin_t * b[..., 0] + cos_t * b[..., 1]
+    theta = wrap_angle(a[..., 2] + b[..., 2])
+    return np.stack([x, y, theta], axis=-1)
+
+
+def inverse(a):
+    """Invert poses, so that ``compose(a, inverse(a))`` is the identity.
+
+    Parameters
+    ----------
+    a : ndarray, shape (3,) or (N, 3)
+
+    Returns
+    -------
+    ndarray, shape (3,) or (N, 3)
+    """
+    a = np.asarray(a, dtype=float)
+    cos_t, sin_t = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = -cos_t * a[..., 0] - sin_t * a[..., 1]
+    y = sin_t * a[..., 0] - cos_t * a[..., 1]
+    return np.stack([x, y, wrap_angle(-a[..., 2])], axis=-1)
+
+
+def relative(a, b):
+    """The pose of ``b`` seen from ``a``: ``inverse(a) (+) b``.
+
+    This is the body-frame odometry ``[dx, dy, dtheta]`` that moves pose ``a`` to pose ``b``.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (3,) or (N, 3)
+
+    Returns
+    -------
+    ndarray, shape (3,) or (N, 3)
+    """
+    return compose(inverse(a), b)
+
+
+def integrate_twist(vx, vy, omega, dt):
+    """Body-frame displacement of a constant twist held for ``dt`` seconds, integrated exactly (an arc).
+
+    A twist ``(vx, vy, omega)`` in the body frame held constant traces a circular arc. Its displacement in the
+    frame of the starting pose is ``V(omega dt) [vx, vy] dt`` with the SE(2) left Jacobian
+    ``V(phi) = [[sin(phi)/phi, -(1-cos(phi))/phi], [(1-cos(phi))/phi, sin(phi)/phi]]``, which tends to the
+    identity (a straight line) as ``phi -> 0``.
+
+    Parameters
+    ----------
+    vx, vy : float or ndarray
+        Linear velocity in the body frame, m/s.
+    omega : float or ndarray
+        Yaw rate, rad/s.
+    dt : float or ndarray
+        Duration, s.
+
+    Returns
+    -------
+    ndarray, shape (3,) or (..., 3)
+        ``[dx, dy, dtheta]`` in the body frame of the starting pose, metres and radians (dtheta not wrapped, so
+        that a long interval keeps its full turn).
+    """
+    vx, vy, omega, dt = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (vx, vy, omega, dt)))
+    phi = omega * dt
+    small = np.abs(phi) < 1e-6
+    safe_phi = np.where(small, 1.0, phi)
+    # Taylor series below 1e-6 rad keep full precision where sin(phi)/phi would cancel.
+    a = np.where(small, 1.0 - phi**2 / 6.0, np.sin(safe_phi) / safe_phi)
+    b = np.where(small, phi / 2.0 - phi**3 / 24.0, (1.0 - np.cos(safe_phi)) / safe_phi)
+    dx = (a * vx - b * vy) * dt
+    dy = (b * vx + a * vy) * dt
+    return np.stack([dx, dy, phi], axis=-1)
+
+
+def rotation_matrix(theta):
+    """2x2 rotation matrix of angle ``theta`` (radians)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def circular_mean(angles, weights=None):
+    """Weighted circular mean of angles.
+
+    Parameters
+    ----------
+    angles : ndarray, shape (N,)
+        Radians.
+    weights : ndarray, shape (N,), optional
+        Non-negative weights; uniform when omitted.
+
+    Returns
+    -------
+    float
+        The mean direction in ``[-pi, pi)``.
+    """
+    angles = np.asarray(angles, dtype=float)
+    w = np.ones_like(angles) if weights is None else np.asarray(weights, dtype=float)
+    return wrap_angle(np.arctan2(np.sum(w * np.sin(angles)), np.sum(w * np.cos(angles))))

@@ -1,0 +1,61 @@
+"""SE(2) algebra: wrapping, composition, inversion and exact twist integration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from localization.geometry import circular_mean, compose, integrate_twist, inverse, relative, wrap_angle
+
+
+def test_wrap_angle_lands_in_half_open_interval():
+    angles = np.array([-np.pi, np.pi, 3 * np.pi, -3 * np.pi, 0.5, 2 * np.pi + 0.5, -7.0, np.nextafter(np.pi, 0)])
+    wrapped = wrap_angle(angles)
+    assert np.all(wrapped >= -np.pi) and np.all(wrapped < np.pi)
+    np.testing.assert_allclose(wrapped[:6], [-np.pi, -np.pi, -np.pi, -np.pi, 0.5, 0.5], atol=1e-12)
+    np.testing.assert_allclose(np.cos(wrapped), np.cos(angles), atol=1e-12)
+    assert isinstance(wrap_angle(4.0), float) and wrap_angle(4.0) == pytest.approx(4.0 - 2 * np.pi)
+
+
+def test_compose_by_hand():
+    a = np.array([1.0, 2.0, np.pi / 2])
+    b = np.array([3.0, 0.5, np.pi / 2])
+    # b's x axis points along a's +y: (3, 0.5) in a's frame is (-0.5, 3) in the world.
+    np.testing.assert_allclose(compose(a, b), [0.5, 5.0, -np.pi], atol=1e-12)
+
+
+def test_inverse_and_relative_round_trip():
+    rng = np.random.default_rng(1)
+    a = np.column_stack([rng.normal(size=(50, 2)) * 10, rng.uniform(-np.pi, np.pi, 50)])
+    b = np.column_stack([rng.normal(size=(50, 2)) * 10, rng.uniform(-np.pi, np.pi, 50)])
+    np.testing.assert_allclose(compose(a, inverse(a)), np.zeros((50, 3)), atol=1e-12)
+    back = compose(a, relative(a, b))
+    np.testing.assert_allclose(back[:, :2], b[:, :2], atol=1e-12)
+    np.testing.assert_allclose(wrap_angle(back[:, 2] - b[:, 2]), 0.0, atol=1e-12)
+
+
+def test_integrate_twist_is_exact_on_an_arc():
+    # A quarter circle of radius 2 m: v = 1 m/s, omega = 0.5 rad/s for pi seconds.
+    np.testing.assert_allclose(integrate_twist(1.0, 0.0, 0.5, np.pi), [2.0, 2.0, np.pi / 2], atol=1e-12)
+    # A full circle comes back to the start.
+    np.testing.assert_allclose(integrate_twist(1.0, 0.0, 1.0, 2 * np.pi), [0.0, 0.0, 2 * np.pi], atol=1e-12)
+
+
+def test_integrate_twist_agrees_with_fine_euler_steps_and_straight_lines():
+    vx, vy, omega, dt = 2.0, 0.3, -1.7, 0.4
+    steps = 200_000
+    h = dt / steps
+    # Fine Euler integration of the same twist, vectorised over the step headings.
+    headings = omega * h * np.arange(steps)
+    dx = np.sum((vx * np.cos(headings) - vy * np.sin(headings)) * h)
+    dy = np.sum((vx * np.sin(headings) + vy * np.cos(headings)) * h)
+    np.testing.assert_allclose(integrate_twist(vx, vy, omega, dt), [dx, dy, omega * dt], atol=1e-4)
+    np.testing.assert_allclose(integrate_twist(vx, vy, 1e-9, dt), [vx * dt, vy * dt, 1e-9 * dt], atol=1e-12)
+    batch = integrate_twist(np.array([1.0, 2.0]), 0.0, np.array([0.0, 0.5]), 0.1)
+    assert batch.shape == (2, 3)
+
+
+def test_circular_mean_across_the_seam():
+    angles = np.array([np.pi - 0.1, -np.pi + 0.1, np.pi - 0.05, -np.pi + 0.05])
+    assert abs(wrap_angle(circular_mean(angles) - np.pi)) < 1e-12
+    assert circular_mean([0.0, 1.0], weights=[3.0, 1.0]) == pytest.approx(np.arctan2(np.sin(1.0), 3 + np.cos(1.0)))

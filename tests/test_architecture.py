@@ -1,0 +1,59 @@
+"""The dependency rules of ARCHITECTURE.md: import each package in a fresh interpreter and inspect sys.modules."""
+
+from __future__ import annotations
+
+import json
+import pkgutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+FORBIDDEN_FOR_LOCALIZATION = {"racesim", "experiments", "pymunk", "gymnasium", "matplotlib", "rclpy"}
+ALLOWED_LOCALIZATION_IN_RACESIM = {"localization", "localization.map", "localization.geometry"}
+
+
+def submodules(package):
+    """Every importable module of a top-level package of the project, ROS adapter excluded."""
+    names = [package]
+    for info in pkgutil.walk_packages([str(ROOT / package)], prefix=f"{package}."):
+        if not info.name.startswith("localization.ros"):
+            names.append(info.name)
+    return names
+
+
+def modules_loaded_by(module):
+    code = f"import importlib, json, sys; importlib.import_module({module!r}); print(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    return {name for name in json.loads(out.stdout)}
+
+
+def top_levels(modules):
+    return {name.split(".")[0] for name in modules}
+
+
+@pytest.mark.parametrize("module", submodules("localization"))
+def test_localization_stays_deployable(module):
+    loaded = modules_loaded_by(module)
+    assert not (top_levels(loaded) & FORBIDDEN_FOR_LOCALIZATION)
+
+
+@pytest.mark.parametrize("module", submodules("racesim"))
+def test_racesim_uses_only_the_shared_value_types(module):
+    loaded = modules_loaded_by(module)
+    from_localization = {name for name in loaded if name.split(".")[0] == "localization"}
+    assert from_localization <= ALLOWED_LOCALIZATION_IN_RACESIM
+    assert not (top_levels(loaded) & {"experiments", "rclpy", "matplotlib"})
+
+
+@pytest.mark.parametrize("module", submodules("experiments"))
+def test_experiments_import_matplotlib_lazily_and_never_rclpy(module):
+    loaded = modules_loaded_by(module)
+    assert not (top_levels(loaded) & {"rclpy", "matplotlib"})
+
+
+def test_the_rule_checker_sees_a_violation():
+    """The inspection is real: importing the simulator's physics engine shows up in sys.modules."""
+    assert "pymunk" in top_levels(modules_loaded_by("pymunk"))
