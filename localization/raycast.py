@@ -319,7 +319,11 @@ class LookupRangeMethod(RangeMethod):
             self.table = self._build()
             self.build_seconds = time.perf_counter() - started
             if cache:
-                _save_atomically(self.cache_path, self.table)
+                self.save_to_cache()
+
+    def save_to_cache(self):
+        """Write the table to :attr:`cache_path` atomically, so that the next start memory-maps it."""
+        _save_atomically(self.cache_path, np.asarray(self.table))
 
     def _build(self):
         table = np.empty((self._free_cells.shape[0], self.theta_discretization), dtype=np.uint16)

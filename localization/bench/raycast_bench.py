@@ -52,7 +52,7 @@ def bench_raycast(grid, rng, num_poses=10_000, threads=(1, 2)):
         build_s = time.perf_counter() - started
         row = {"method": name, "build_s": build_s, "memory_mb": method.nbytes / 1e6}
         if name == "lookup":
-            range_method(grid, name, max_range=MAX_RANGE_M)  # writes the cache if it is missing
+            method.save_to_cache()
             started = time.perf_counter()
             method = range_method(grid, name, max_range=MAX_RANGE_M)
             row["cached_start_s"] = time.perf_counter() - started
