@@ -159,8 +159,13 @@ class OccupancyGrid:
     def poses_to_grid(self, poses):
         """World poses ``(N, 3)`` to grid poses ``(N, 3)``: position in cells, heading relative to the grid."""
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        # Written out component-wise: on a hot path, a (N, 2) @ (2, 2) matmul costs several times more.
+        cos_yaw, sin_yaw = self._rotation[0, 0], self._rotation[1, 0]
+        dx = poses[:, 0] - self.origin[0]
+        dy = poses[:, 1] - self.origin[1]
         grid = np.empty_like(poses)
-        grid[:, :2] = self.world_to_grid(poses[:, :2])
+        grid[:, 0] = (dx * cos_yaw + dy * sin_yaw) / self.resolution
+        grid[:, 1] = (dy * cos_yaw - dx * sin_yaw) / self.resolution
         grid[:, 2] = poses[:, 2] - self.origin[2]
         return grid
 

@@ -9,8 +9,8 @@ blocked cell or the map edge, clipped at ``max_range``; 0 for a beam that starts
 - ``lookup``: ranges precomputed with ``exact`` from every free cell centre for ``theta_discretization``
   headings, stored as uint16 for free cells only and cached on disk keyed by the map and the parameters.
 
-Build one with :func:`range_method`. The per-ray kernels (``cast_exact``, ``cast_marching``, ``lookup_range``) are
-numba functions that other compiled code (the sensor model) calls directly.
+Build one with :func:`range_method`. The per-ray kernels (``cast_exact``, ``cast_marching``, and ``lookup_row``,
+``heading_bins``, ``lookup_column``) are numba functions that other compiled code (the sensor model) calls.
 """
 
 from __future__ import annotations
@@ -132,19 +132,32 @@ def cast_marching(distance_cells, gx, gy, theta, max_cells):
 
 
 @numba.njit(cache=True, inline="always")
-def lookup_range(table, free_index, gx, gy, theta, bins_per_radian, quantum):
-    """Table lookup for one ray: nearest free cell centre and nearest heading bin; metres."""
+def lookup_row(free_index, gx, gy):
+    """Row of the lookup table for the free cell holding grid point ``(gx, gy)``; -1 if blocked or off the map."""
     height, width = free_index.shape
     ix = math.floor(gx)
     iy = math.floor(gy)
     if _outside(width, height, ix, iy):
-        return 0.0
-    row = free_index[iy, ix]
-    if row < 0:
-        return 0.0
-    n_bins = table.shape[1]
-    k = math.floor(theta * bins_per_radian + 0.5) % n_bins
-    return table[row, k] * quantum
+        return -1
+    return free_index[iy, ix]
+
+
+@numba.njit(cache=True, inline="always")
+def heading_bins(theta, bins_per_radian, n_bins):
+    """A grid-frame heading in units of table bins, wrapped to ``[0, n_bins)``."""
+    base = theta * bins_per_radian
+    return base - math.floor(base / n_bins) * n_bins
+
+
+@numba.njit(cache=True, inline="always")
+def lookup_column(base_bins, beam_bins, n_bins):
+    """Nearest table column for a beam ``beam_bins`` (in ``[-n_bins, n_bins)``) off a heading ``base_bins``."""
+    k = math.floor(base_bins + beam_bins + 0.5)
+    if k >= n_bins:
+        k -= n_bins
+    elif k < 0:
+        k += n_bins
+    return k
 
 
 @numba.njit(cache=True, parallel=True)
@@ -168,13 +181,16 @@ def _ranges_marching(distance_cells, grid_poses, angles, max_cells, resolution, 
 
 
 @numba.njit(cache=True, parallel=True)
-def _ranges_lookup(table, free_index, grid_poses, angles, bins_per_radian, quantum, out):
-    n_beams = angles.shape[0]
-    for i in numba.prange(grid_poses.shape[0] * n_beams):
-        p = i // n_beams
-        b = i - p * n_beams
-        pose = grid_poses[p]
-        out[p, b] = lookup_range(table, free_index, pose[0], pose[1], pose[2] + angles[b], bins_per_radian, quantum)
+def _ranges_lookup(table, free_index, grid_poses, beam_bins, bins_per_radian, quantum, out):
+    n_bins = table.shape[1]
+    for p in numba.prange(grid_poses.shape[0]):
+        row = lookup_row(free_index, grid_poses[p, 0], grid_poses[p, 1])
+        if row < 0:
+            out[p, :] = 0.0
+            continue
+        base = heading_bins(grid_poses[p, 2], bins_per_radian, n_bins)
+        for b in range(beam_bins.shape[0]):
+            out[p, b] = table[row, lookup_column(base, beam_bins[b], n_bins)] * quantum
 
 
 @numba.njit(cache=True, parallel=True)
@@ -351,7 +367,14 @@ class LookupRangeMethod(RangeMethod):
         return table
 
     def _cast(self, grid_poses, angles, out):
-        _ranges_lookup(self.table, self.free_index, grid_poses, angles, self.bins_per_radian, self.quantum, out)
+        beam_bins = self.beam_bins(angles)
+        _ranges_lookup(self.table, self.free_index, grid_poses, beam_bins, self.bins_per_radian, self.quantum, out)
+
+    def beam_bins(self, angles):
+        """Beam angles ``(B,)`` in units of table bins, wrapped to ``[-n, n)`` for :func:`lookup_column`."""
+        turns = np.asarray(angles, dtype=np.float64) * self.bins_per_radian
+        n = self.theta_discretization
+        return np.mod(turns + n, 2 * n) - n
 
     @property
     def nbytes(self):

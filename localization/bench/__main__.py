@@ -10,33 +10,20 @@ import sys
 import numba
 import numpy as np
 
+from localization.bench.filter_bench import bench_filter, startup_seconds
 from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
 from localization.bench.table import format_table
 from localization.map_search import MapNotFoundError, load_map
 
+BENCHES = ("raycast", "filter")
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(prog="python -m localization.bench", description=__doc__)
-    parser.add_argument("--map", default="stata_basement", help="map name on the search path, or a YAML path")
-    parser.add_argument("--poses", type=int, default=10_000, help="random free poses per call")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-    try:
-        grid = load_map(args.map)
-    except MapNotFoundError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    rng = np.random.default_rng(args.seed)
-    print(f"map {grid.name}: {grid.width} x {grid.height} cells, {int(grid.free.sum())} free, {grid.resolution} m")
-    print(
-        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"numba {numba.__version__}, numpy {np.__version__}"
-    )
+
+def print_raycast(grid, args):
     print(
         f"\nRay casting: {args.poses} random free poses x {BEAMS} beams over {FIELD_OF_VIEW_RAD} rad, "
         f"max range {MAX_RANGE_M} m"
     )
-    rows = bench_raycast(grid, rng, num_poses=args.poses)
+    rows = bench_raycast(grid, np.random.default_rng(args.seed), num_poses=args.poses)
     print(
         format_table(
             rows,
@@ -56,6 +43,54 @@ def main(argv=None):
         f"fastest: {fastest['method']} at {fastest['mrays_per_s_2t']:.1f} M rays/s on 2 threads, "
         f"{fastest['mrays_per_s_2t'] / marching['mrays_per_s_2t']:.1f}x ray marching"
     )
+
+
+def print_filter(grid, args):
+    print(
+        f"\nFull update (predict + update with resampling + estimate), {numba.get_num_threads()} threads, "
+        "particles spread over free space, 1081-beam scan, 100 beams scored"
+    )
+    rows = bench_filter(grid, seed=args.seed)
+    print(
+        format_table(
+            rows,
+            [
+                ("method", "method", "s"),
+                ("particles", "particles", "d"),
+                ("ms", "ms/update", ".3f"),
+                ("updates_per_s", "updates/s", ".0f"),
+                ("peak_rss_mb", "peak RSS MB", ".0f"),
+            ],
+        )
+    )
+    by_key = {(r["method"], r["particles"]): r for r in rows}
+    for n in sorted({r["particles"] for r in rows}):
+        ratio = by_key[("plain", n)]["ms"] / by_key[("lookup", n)]["ms"]
+        print(f"lookup vs plain ray marching at {n} particles: {ratio:.1f}x faster")
+    print(f"startup (second start, map + lookup cache + numba cache + first update): {startup_seconds(args.map):.2f} s")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m localization.bench", description=__doc__)
+    parser.add_argument("--map", default="stata_basement", help="map name on the search path, or a YAML path")
+    parser.add_argument("--poses", type=int, default=10_000, help="random free poses per ray casting call")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--only", choices=BENCHES, help="run one benchmark only")
+    args = parser.parse_args(argv)
+    try:
+        grid = load_map(args.map)
+    except MapNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"map {grid.name}: {grid.width} x {grid.height} cells, {int(grid.free.sum())} free, {grid.resolution} m")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"numba {numba.__version__}, numpy {np.__version__}"
+    )
+    if args.only in (None, "raycast"):
+        print_raycast(grid, args)
+    if args.only in (None, "filter"):
+        print_filter(grid, args)
     return 0
 
 

@@ -1,0 +1,151 @@
+"""Full-update benchmark of the particle filter: predict + update (with resampling) + estimate.
+
+Particles are spread uniformly over free space before every timed update, the hardest case for the memory
+system, as the reference figures for RangeLibc were measured. The same update is also timed "the plain way": a
+numba kernel, parallel over particles, that sphere-traces every beam on the distance field and looks the result up
+in the sensor model table.
+"""
+
+from __future__ import annotations
+
+import math
+import resource
+import subprocess
+import sys
+import time
+
+import numba
+import numpy as np
+
+from localization.particle_filter import ParticleFilter
+from localization.raycast import RANGE_METHODS, range_method
+from localization.sensor_model import SensorModel
+
+PARTICLE_COUNTS = (200, 1000, 4000, 10_000)
+SCAN_BEAMS = 1081
+SCAN_FOV_RAD = math.radians(270.0)
+
+
+@numba.njit(cache=True, parallel=True)
+def _plain_log_likelihood(distance_cells, grid_poses, angles, z_px, log_table, max_cells, px_per_cell, out):
+    height, width = distance_cells.shape
+    z_max = log_table.shape[0] - 1
+    for p in numba.prange(grid_poses.shape[0]):
+        total = 0.0
+        for b in range(angles.shape[0]):
+            theta = grid_poses[p, 2] + angles[b]
+            c, s = math.cos(theta), math.sin(theta)
+            t = 0.0
+            while t < max_cells:
+                ix = math.floor(grid_poses[p, 0] + t * c)
+                iy = math.floor(grid_poses[p, 1] + t * s)
+                if ix < 0 or iy < 0 or ix >= width or iy >= height:
+                    break
+                d = distance_cells[iy, ix]
+                if d == 0.0:
+                    break
+                t += max(d, 1.0)
+            d_px = min(int(min(t, max_cells) * px_per_cell + 0.5), z_max)
+            total += log_table[z_px[b], d_px]
+        out[p] = total
+
+
+class PlainSensorModel(SensorModel):
+    """The sensor model computed the plain way: sphere tracing per beam (stepping by the distance field, at
+    least one cell), then the table lookup; no precomputed ranges."""
+
+    def __init__(self, grid, **settings):
+        super().__init__(grid, **{**settings, "range_method": "ray_marching"})
+
+    def log_likelihood(self, particles, observation, angles=None):
+        angles = self.beam_angles if angles is None else np.asarray(angles, dtype=float)
+        grid_poses = np.ascontiguousarray(self.grid.poses_to_grid(self.lidar_poses(particles)))
+        out = np.empty(grid_poses.shape[0])
+        method = self.range_method
+        _plain_log_likelihood(
+            method.distance_cells,
+            grid_poses,
+            angles,
+            self.measured_pixels(observation),
+            self._log_table,
+            method.max_cells,
+            self.grid.resolution / self.pixel_m,
+            out,
+        )
+        return out * self.squash_exponent
+
+
+def _scan_at(grid, pose):
+    angles = np.linspace(-SCAN_FOV_RAD / 2, SCAN_FOV_RAD / 2, SCAN_BEAMS)
+    return range_method(grid, "exact").ranges(pose, angles)[0], angles
+
+
+def _time_updates(pf, ranges, angles, odometry, min_seconds):
+    pf.initialize_global()
+    pf.predict(odometry)
+    pf.update(ranges, angles)  # compile or load numba's cache outside the timing
+    timings = []
+    while sum(timings) < min_seconds or len(timings) < 5:
+        pf.initialize_global()
+        started = time.perf_counter()
+        pf.predict(odometry)
+        pf.update(ranges, angles)
+        pf.estimate()
+        timings.append(time.perf_counter() - started)
+    return float(np.median(timings))
+
+
+def bench_filter(grid, seed=0, counts=PARTICLE_COUNTS, min_seconds=1.0):
+    """Median time of one full update for each range method and particle count, and the plain way.
+
+    Returns
+    -------
+    list of dict
+        ``method``, ``particles``, ``ms``, ``updates_per_s``, ``peak_rss_mb`` (the process's peak so far).
+    """
+    centres = grid.free_cell_centres()
+    ranges, angles = _scan_at(grid, np.array([*centres[len(centres) // 2], 0.0]))
+    odometry = np.array([0.05, 0.0, 0.01])
+    rows = []
+    for name in (*RANGE_METHODS, "plain"):
+        for n in counts:
+            rng = np.random.default_rng(seed)
+            if name == "plain":
+                pf = ParticleFilter(grid, n, rng=rng, sensor_model=PlainSensorModel(grid))
+            else:
+                pf = ParticleFilter(grid, n, rng=rng, range_method=name)
+            seconds = _time_updates(pf, ranges, angles, odometry, min_seconds if n <= 4000 or name == "lookup" else 0.3)
+            rows.append(
+                {
+                    "method": name,
+                    "particles": n,
+                    "ms": seconds * 1e3,
+                    "updates_per_s": 1.0 / seconds,
+                    "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                }
+            )
+    return rows
+
+
+STARTUP_SCRIPT = """
+import sys, time
+started = time.perf_counter()
+import numpy as np
+from localization.map_search import load_map
+from localization.particle_filter import ParticleFilter
+grid = load_map(sys.argv[1])
+pf = ParticleFilter(grid, 4000, rng=np.random.default_rng(0))
+pf.initialize_global()
+pf.predict([0.05, 0.0, 0.0])
+angles = np.linspace(-2.35, 2.35, 1081)
+pf.update(np.full(1081, 5.0), angles)
+print(time.perf_counter() - started)
+"""
+
+
+def startup_seconds(map_name):
+    """Seconds from a fresh interpreter to the first finished update (map load, table cache, numba cache)."""
+    out = subprocess.run(
+        [sys.executable, "-c", STARTUP_SCRIPT, str(map_name)], capture_output=True, text=True, check=True
+    )
+    return float(out.stdout.strip().splitlines()[-1])

@@ -1,0 +1,319 @@
+"""Motion models: move every particle by one odometry step and spread them with noise.
+
+Both models answer :meth:`evaluate(particles, odometry) <MotionModel.evaluate>`: particles ``(N, 3)`` in the map
+frame and one odometry step ``[dx, dy, dtheta]`` in the body frame of the previous pose (metres, radians), and
+return new particles ``(N, 3)``. The input is never modified.
+
+- :class:`MotionModel` is the RSS lab's model: each component of the displacement gets its own Gaussian noise
+  whose standard deviation is proportional to that component (plus an optional floor), then the noisy
+  displacement is composed onto each particle.
+- :class:`OdometryMotionModel` is ``sample_motion_model_odometry`` of Probabilistic Robotics (Thrun, Burgard and
+  Fox, table 5.6): the step is decomposed into a rotation, a translation and a second rotation, each perturbed
+  with noise whose *variance* mixes the squared rotations and translation through ``alphas``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from localization.geometry import wrap_angle
+
+DEFAULT_NOISE = (0.1, 0.1, 0.1)
+DEFAULT_ALPHAS = (0.05, 0.05, 0.05, 0.05)
+#: Below this translation (metres) the direction of motion is undefined: rot1 is 0 and the step is a pure turn.
+MIN_TRANSLATION_M = 1e-6
+_NO_NORMALS = np.zeros((1, 3))  # stands in for the draws when a model runs deterministic
+
+
+@numba.njit(cache=True, parallel=True)
+def _move(particles, odometry, sigma, normals, noisy, out):
+    """``out[i] = particles[i] (+) (odometry + sigma * normals[i])`` (no noise unless ``noisy``), heading wrapped."""
+    for i in numba.prange(particles.shape[0]):
+        dx, dy, dtheta = odometry[0], odometry[1], odometry[2]
+        if noisy:
+            dx += sigma[0] * normals[i, 0]
+            dy += sigma[1] * normals[i, 1]
+            dtheta += sigma[2] * normals[i, 2]
+        c = math.cos(particles[i, 2])
+        s = math.sin(particles[i, 2])
+        out[i, 0] = particles[i, 0] + c * dx - s * dy
+        out[i, 1] = particles[i, 1] + s * dx + c * dy
+        theta = particles[i, 2] + dtheta
+        out[i, 2] = theta - 2.0 * math.pi * math.floor((theta + math.pi) / (2.0 * math.pi))
+
+
+def _non_negative_numbers(value, name, length):
+    """``value`` as a tuple of ``length`` non-negative finite floats, or a ValueError naming ``name``."""
+    try:
+        numbers = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {length} non-negative finite numbers, got {value!r}") from None
+    if len(numbers) != length or not all(math.isfinite(v) and v >= 0.0 for v in numbers):
+        raise ValueError(f"{name} must be {length} non-negative finite numbers, got {value!r}")
+    return numbers
+
+
+def _check_generator(rng):
+    if rng is None:
+        return np.random.default_rng()
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator or None, got {type(rng).__name__}")
+    return rng
+
+
+def _check_particles(particles):
+    particles = np.asarray(particles, dtype=float)
+    if particles.ndim != 2 or particles.shape[1] != 3:
+        raise ValueError(f"particles must have shape (N, 3) [x, y, theta], got shape {particles.shape}")
+    return particles
+
+
+def _check_odometry(odometry):
+    odometry = np.asarray(odometry, dtype=float)
+    if odometry.shape != (3,):
+        raise ValueError(f"odometry must have shape (3,) [dx, dy, dtheta], got shape {odometry.shape}")
+    if not np.all(np.isfinite(odometry)):
+        raise ValueError(f"odometry must be finite, got {odometry.tolist()}")
+    return odometry
+
+
+class MotionModel:
+    """The RSS lab motion model: compose a per-particle noisy body-frame displacement onto each particle.
+
+    For odometry ``d = [dx, dy, dtheta]`` each particle draws, independently per dimension ``i``,
+    ``d'_i = d_i + N(0, sigma_i)`` with **standard deviation** ``sigma_i = |d_i| k_i + floor_i``, and moves as
+
+    ``x' = x + cos(t) dx' - sin(t) dy'``, ``y' = y + sin(t) dx' + cos(t) dy'``, ``t' = wrap(t + dtheta')``.
+
+    Parameters
+    ----------
+    noise : sequence of 3 float, optional
+        ``(kx, ky, ktheta)``, dimensionless: the noise standard deviation per unit of displacement in that
+        dimension (metres per metre, radians per radian).
+    deterministic : bool, optional
+        If True, no noise is drawn and the particles move by exactly the odometry.
+    rng : numpy.random.Generator, optional
+        Source of every draw; ``None`` means ``np.random.default_rng()`` (unseeded).
+    noise_floor : sequence of 3 float, optional
+        ``(x_m, y_m, theta_rad)``: standard deviation added in every step whatever the displacement, so that a
+        car at rest still diffuses. Metres, metres, radians per step.
+
+    Attributes
+    ----------
+    noise : tuple of 3 float
+    noise_floor : tuple of 3 float
+    deterministic : bool
+        May be set by the filter.
+    rng : numpy.random.Generator
+        May be replaced by the filter (for example with a spawned stream).
+
+    Raises
+    ------
+    ValueError
+        If ``noise`` or ``noise_floor`` is not three non-negative finite numbers.
+    """
+
+    def __init__(self, noise=DEFAULT_NOISE, deterministic=False, rng=None, noise_floor=(0.0, 0.0, 0.0)):
+        self.noise = noise
+        self.noise_floor = noise_floor
+        self.deterministic = deterministic
+        self.rng = _check_generator(rng)
+
+    @property
+    def noise(self):
+        """``(kx, ky, ktheta)``: noise standard deviation per unit of displacement, dimensionless."""
+        return self._noise
+
+    @noise.setter
+    def noise(self, value):
+        self._noise = _non_negative_numbers(value, "noise", 3)
+        self._noise_array = np.array(self._noise)
+
+    @property
+    def noise_floor(self):
+        """``(x_m, y_m, theta_rad)``: noise standard deviation added in every step."""
+        return self._noise_floor
+
+    @noise_floor.setter
+    def noise_floor(self, value):
+        self._noise_floor = _non_negative_numbers(value, "noise_floor", 3)
+        self._floor_array = np.array(self._noise_floor)
+
+    def sigma(self, odometry):
+        """Standard deviation of the noise for one odometry step.
+
+        Parameters
+        ----------
+        odometry : ndarray, shape (3,)
+            ``[dx, dy, dtheta]``, metres and radians.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            ``|d_i| k_i + floor_i``: metres, metres, radians.
+        """
+        odometry = _check_odometry(odometry)
+        return np.abs(odometry) * self._noise_array + self._floor_array
+
+    def evaluate(self, particles, odometry):
+        """Move the particles by one odometry step, with noise unless ``deterministic``.
+
+        Parameters
+        ----------
+        particles : ndarray, shape (N, 3)
+            Poses ``[x, y, theta]`` in the map frame, metres and radians. Not modified.
+        odometry : ndarray, shape (3,)
+            ``[dx, dy, dtheta]`` in the body frame of the previous pose, metres and radians.
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            New float64 particles, headings wrapped to ``[-pi, pi)``.
+
+        Raises
+        ------
+        ValueError
+            If ``particles`` is not ``(N, 3)`` or ``odometry`` is not a finite ``(3,)`` vector.
+        """
+        particles = _check_particles(particles)
+        odometry = _check_odometry(odometry)
+        noisy = not self.deterministic
+        sigma = np.abs(odometry) * self._noise_array + self._floor_array
+        normals = self.rng.standard_normal(particles.shape) if noisy else _NO_NORMALS
+        moved = np.empty_like(particles)
+        _move(particles, odometry, sigma, normals, noisy, moved)
+        return moved
+
+
+class OdometryMotionModel:
+    """``sample_motion_model_odometry`` of Probabilistic Robotics (table 5.6), on body-frame odometry.
+
+    The step ``[dx, dy, dtheta]`` is decomposed into a first rotation towards the direction of travel, a
+    translation and a second rotation::
+
+        rot1  = atan2(dy, dx)              (0 when the translation is below MIN_TRANSLATION_M)
+        trans = sqrt(dx^2 + dy^2)
+        rot2  = wrap(dtheta - rot1)
+
+    Driving backwards (``dx < 0``) is a reverse translation rather than a half turn: ``rot1 = atan2(-dy, -dx)``
+    and ``trans`` is negative, so ``rot1`` always lies in ``[-pi/2, pi/2]``. Each part is perturbed as in the book,
+    with the book's arguments taken as **variances** (the standard deviations are their square roots)::
+
+        rot1'  = rot1  - N(0, var = a1 rot1^2 + a2 trans^2)
+        trans' = trans - N(0, var = a3 trans^2 + a4 rot1^2 + a4 rot2^2)
+        rot2'  = rot2  - N(0, var = a1 rot2^2 + a2 trans^2)
+
+    and recomposed: ``x' = x + trans' cos(t + rot1')``, ``y' = y + trans' sin(t + rot1')``,
+    ``t' = wrap(t + rot1' + rot2')``. Without noise this is exactly the lab's composition of the odometry.
+
+    Parameters
+    ----------
+    alphas : sequence of 4 float, optional
+        ``(a1, a2, a3, a4)``: a1 rad^2/rad^2 (rotation from rotation), a2 rad^2/m^2 (rotation from
+        translation), a3 m^2/m^2 (translation from translation), a4 m^2/rad^2 (translation from rotation).
+    deterministic : bool, optional
+        If True, no noise is drawn.
+    rng : numpy.random.Generator, optional
+        Source of every draw; ``None`` means ``np.random.default_rng()`` (unseeded).
+
+    Attributes
+    ----------
+    alphas : tuple of 4 float
+    deterministic : bool
+        May be set by the filter.
+    rng : numpy.random.Generator
+        May be replaced by the filter.
+
+    Raises
+    ------
+    ValueError
+        If ``alphas`` is not four non-negative finite numbers.
+    """
+
+    def __init__(self, alphas=DEFAULT_ALPHAS, deterministic=False, rng=None):
+        self.alphas = alphas
+        self.deterministic = deterministic
+        self.rng = _check_generator(rng)
+
+    @property
+    def alphas(self):
+        """``(a1, a2, a3, a4)``, the book's noise parameters (variance coefficients)."""
+        return self._alphas
+
+    @alphas.setter
+    def alphas(self, value):
+        self._alphas = _non_negative_numbers(value, "alphas", 4)
+
+    @staticmethod
+    def decompose(odometry):
+        """Split body-frame odometry into ``(rot1, trans, rot2)``.
+
+        Parameters
+        ----------
+        odometry : ndarray, shape (3,)
+            ``[dx, dy, dtheta]``, metres and radians.
+
+        Returns
+        -------
+        tuple of 3 float
+            ``rot1`` in ``[-pi/2, pi/2]`` (rad), ``trans`` (m, negative when reversing), ``rot2`` wrapped (rad).
+        """
+        dx, dy, dtheta = (float(v) for v in _check_odometry(odometry))
+        trans = math.hypot(dx, dy)
+        if trans < MIN_TRANSLATION_M:
+            rot1, trans = 0.0, 0.0
+        elif dx < 0.0:
+            rot1, trans = math.atan2(-dy, -dx), -trans
+        else:
+            rot1 = math.atan2(dy, dx)
+        return rot1, trans, wrap_angle(dtheta - rot1)
+
+    def evaluate(self, particles, odometry):
+        """Move the particles by one odometry step, with noise unless ``deterministic``.
+
+        Parameters
+        ----------
+        particles : ndarray, shape (N, 3)
+            Poses ``[x, y, theta]`` in the map frame, metres and radians. Not modified.
+        odometry : ndarray, shape (3,)
+            ``[dx, dy, dtheta]`` in the body frame of the previous pose, metres and radians.
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            New float64 particles, headings wrapped to ``[-pi, pi)``.
+
+        Raises
+        ------
+        ValueError
+            If ``particles`` is not ``(N, 3)`` or ``odometry`` is not a finite ``(3,)`` vector.
+        """
+        particles = _check_particles(particles)
+        rot1, trans, rot2 = self.decompose(odometry)
+        n = particles.shape[0]
+        if self.deterministic:
+            rot1_hat = np.full(n, rot1)
+            trans_hat = np.full(n, trans)
+            rot2_hat = np.full(n, rot2)
+        else:
+            a1, a2, a3, a4 = self._alphas
+            std = np.sqrt(
+                [
+                    a1 * rot1**2 + a2 * trans**2,
+                    a3 * trans**2 + a4 * rot1**2 + a4 * rot2**2,
+                    a1 * rot2**2 + a2 * trans**2,
+                ]
+            )
+            noise = self.rng.standard_normal((n, 3)) * std
+            rot1_hat = rot1 - noise[:, 0]
+            trans_hat = trans - noise[:, 1]
+            rot2_hat = rot2 - noise[:, 2]
+        heading = particles[:, 2] + rot1_hat
+        moved = np.empty_like(particles)
+        moved[:, 0] = particles[:, 0] + trans_hat * np.cos(heading)
+        moved[:, 1] = particles[:, 1] + trans_hat * np.sin(heading)
+        moved[:, 2] = wrap_angle(heading + rot2_hat)
+        return moved

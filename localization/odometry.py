@@ -1,0 +1,130 @@
+"""From stamped VESC twists to filter odometry: the one path from odometry messages into the filter.
+
+The VESC driver publishes the car's body-frame twist (``vx``, ``vy`` in m/s, ``omega`` in rad/s) at about 50 Hz.
+:class:`TwistIntegrator` turns each message into the body-frame displacement ``[dx, dy, dtheta]`` since the
+previous message by integrating that message's twist exactly (an arc, :func:`localization.geometry.integrate_twist`)
+over the time between the two stamps, and guards the stream against the faults a long run meets: a repeated or
+backward stamp (a bag loop, a simulator reset), a gap (dropped messages) and non-finite values. Faults give a
+warning string for the caller to log and never an exception or a NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from localization.geometry import integrate_twist
+
+DEFAULT_MAX_DT = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class OdometryStep:
+    """The result of one twist message.
+
+    Attributes
+    ----------
+    odometry : ndarray, shape (3,), or None
+        ``[dx, dy, dtheta]`` in the body frame of the pose at the previous stamp, metres and radians (read-only);
+        None when this message yields no motion update.
+    warning : str or None
+        What went wrong with this message, for the caller to log; None when nothing did.
+    """
+
+    odometry: np.ndarray | None
+    warning: str | None
+
+
+class TwistIntegrator:
+    """Integrate a stream of stamped body-frame twists into per-message odometry steps.
+
+    Rules of :meth:`step`, for a message at ``stamp`` after one at ``previous``:
+
+    - first message (or first after :meth:`reset`): no odometry, no warning; the stamp is remembered.
+    - ``dt = stamp - previous <= 0`` (repeated or backward stamp): no odometry, a warning with both stamps, and
+      integration restarts from the new stamp.
+    - ``dt > max_dt`` (a gap): the twist is integrated over ``max_dt`` only, with a warning naming the gap.
+    - a non-finite stamp or twist: no odometry, a warning, and the previous stamp is kept so that the next good
+      message covers the gap.
+    - otherwise: the message's twist integrated over ``dt``.
+
+    Parameters
+    ----------
+    max_dt : float, optional
+        Longest interval, seconds, that one message's twist is integrated over.
+
+    Raises
+    ------
+    ValueError
+        If ``max_dt`` is not a positive finite number.
+    """
+
+    def __init__(self, max_dt=DEFAULT_MAX_DT):
+        max_dt = float(max_dt)
+        if not (math.isfinite(max_dt) and max_dt > 0.0):
+            raise ValueError(f"max_dt must be a positive finite number of seconds, got {max_dt!r}")
+        self.max_dt = max_dt
+        self._previous_stamp = None
+
+    @property
+    def previous_stamp(self):
+        """Stamp (s) of the last message integrated from, or None before the first one."""
+        return self._previous_stamp
+
+    def reset(self):
+        """Forget the previous stamp: the next message starts the stream again."""
+        self._previous_stamp = None
+
+    def step(self, stamp, vx, vy, omega):
+        """Turn one twist message into an odometry step.
+
+        Parameters
+        ----------
+        stamp : float
+            Message time, seconds (any epoch, the same for the whole stream).
+        vx, vy : float
+            Body-frame linear velocity, m/s.
+        omega : float
+            Yaw rate, rad/s.
+
+        Returns
+        -------
+        OdometryStep
+            The displacement since the previous message (or None) and a warning (or None).
+        """
+        try:
+            values = tuple(float(v) for v in (stamp, vx, vy, omega))
+        except (TypeError, ValueError):
+            values = None
+        if values is None or not all(math.isfinite(v) for v in values):
+            return OdometryStep(
+                None,
+                f"ignored an odometry message with a non-finite or non-numeric stamp or twist "
+                f"(stamp={stamp!r}, vx={vx!r}, vy={vy!r}, omega={omega!r}); keeping the previous stamp",
+            )
+        stamp, vx, vy, omega = values
+        previous = self._previous_stamp
+        if previous is None:
+            self._previous_stamp = stamp
+            return OdometryStep(None, None)
+        dt = stamp - previous
+        if dt <= 0.0:
+            self._previous_stamp = stamp
+            return OdometryStep(
+                None,
+                f"odometry stamp {stamp:.6f} s is not after the previous stamp {previous:.6f} s "
+                f"(dt = {dt:.6f} s, a bag loop or a reset?); restarting integration from the new stamp",
+            )
+        warning = None
+        if dt > self.max_dt:
+            warning = (
+                f"gap of {dt:.6f} s in odometry (previous stamp {previous:.6f} s, this stamp {stamp:.6f} s) "
+                f"exceeds max_dt = {self.max_dt:.6f} s; integrating over {self.max_dt:.6f} s only"
+            )
+            dt = self.max_dt
+        self._previous_stamp = stamp
+        odometry = integrate_twist(vx, vy, omega, dt)
+        odometry.flags.writeable = False
+        return OdometryStep(odometry, warning)

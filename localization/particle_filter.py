@@ -1,0 +1,335 @@
+"""Monte Carlo Localization: the particle filter of the RSS localization lab.
+
+Odometry moves the particles through the motion model (:meth:`ParticleFilter.predict`); each lidar scan weights
+them with the beam sensor model and resamples (:meth:`ParticleFilter.update`). The pose estimate is the weighted
+mean position with the circular mean heading. With ``recovery`` on, the filter tracks a slow and a fast average of
+the scan likelihood (augmented MCL, Probabilistic Robotics table 8.3) and injects particles drawn uniformly over
+free space when the fast average falls below the slow one, so that it relocalises after a kidnapping.
+
+All methods may be called from different threads (odometry and scan callbacks on the car): one lock serialises
+them.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numba
+import numpy as np
+
+from localization.config import FilterConfig
+from localization.geometry import wrap_angle
+from localization.motion_model import MotionModel, OdometryMotionModel
+from localization.resampling import RESAMPLERS, effective_sample_size
+from localization.sensor_model import SensorModel
+
+
+@numba.njit(cache=True, parallel=True)
+def _weighted_pose_mean(particles, weights):
+    """Weighted mean position and weighted circular mean heading in ``[-pi, pi)`` of ``(N, 3)`` particles."""
+    x = y = c = s = 0.0
+    for i in numba.prange(particles.shape[0]):
+        w = weights[i]
+        x += w * particles[i, 0]
+        y += w * particles[i, 1]
+        c += w * math.cos(particles[i, 2])
+        s += w * math.sin(particles[i, 2])
+    heading = math.atan2(s, c)
+    return np.array([x, y, -math.pi if heading >= math.pi else heading])
+
+
+@numba.njit(cache=True)
+def _posterior_weights(log_prior, log_likelihood, out):
+    """Normalised ``exp(log_prior + log_likelihood)`` into ``out``; NaN counts as -inf.
+
+    Returns the log of the normaliser, ``log sum exp(log_prior + log_likelihood)``: -inf when no particle has a
+    finite log-weight, in which case ``out`` is left untouched.
+    """
+    n = out.shape[0]
+    peak = -math.inf
+    for i in range(n):
+        value = log_prior[i] + log_likelihood[i]
+        if value > peak:  # False for NaN
+            peak = value
+    if peak == -math.inf:
+        return peak
+    total = 0.0
+    for i in range(n):
+        value = log_prior[i] + log_likelihood[i]
+        out[i] = math.exp(value - peak) if value > -math.inf else 0.0
+        total += out[i]
+    for i in range(n):
+        out[i] /= total
+    return peak + math.log(total)
+
+
+def _logsumexp(values):
+    """``log(sum(exp(values)))`` without overflow; -inf when every value is -inf (lighter than scipy's)."""
+    peak = np.max(values)
+    if not np.isfinite(peak):
+        return peak
+    return peak + np.log(np.sum(np.exp(values - peak)))
+
+
+class ParticleFilter:
+    """A particle filter on an occupancy grid.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+        The map.
+    num_particles : int
+        Number of particles (lab: 200).
+    rng : numpy.random.Generator, optional
+        Source of every random draw; from ``seed`` (or fresh entropy) when omitted.
+    motion_model, sensor_model : optional
+        Model objects to use instead of those built from the settings; any object with the same ``evaluate`` /
+        ``log_likelihood`` interface.
+    **params
+        Any field of :class:`~localization.config.FilterConfig`.
+    """
+
+    def __init__(self, grid, num_particles=200, rng=None, motion_model=None, sensor_model=None, **params):
+        self.config = FilterConfig.from_mapping({"num_particles": num_particles, **params}, source="ParticleFilter")
+        config = self.config
+        self.grid = grid
+        if rng is None:
+            rng = np.random.default_rng(None if config.seed < 0 else config.seed)
+        self.rng = rng
+        self.motion_model = motion_model or self._build_motion_model()
+        self.sensor_model = sensor_model or SensorModel(grid, **config.sensor_model_settings())
+        self._resample = RESAMPLERS[config.resampler]
+        self._lock = threading.RLock()
+        self._free_rows, self._free_cols = np.nonzero(grid.free)
+        if self._free_rows.size == 0:
+            raise ValueError(f"{grid.name}: the map has no free cell to put particles in")
+        self._beam_cache = (None, None)
+        self._log_w_slow = self._log_w_fast = None
+        self.last_injected = 0
+        n = config.num_particles
+        self._particles = np.zeros((n, 3))
+        self._weights = np.full(n, 1.0 / n)
+        self._weights_uniform = True
+
+    def _build_motion_model(self):
+        config = self.config
+        if config.motion_model == "odometry":
+            return OdometryMotionModel(config.odometry_alphas, deterministic=config.deterministic, rng=self.rng)
+        return MotionModel(
+            config.motion_noise, deterministic=config.deterministic, rng=self.rng, noise_floor=config.motion_noise_floor
+        )
+
+    @property
+    def num_particles(self):
+        return self.config.num_particles
+
+    @property
+    def particles(self):
+        """Particle poses ``(N, 3)``, a copy."""
+        with self._lock:
+            return self._particles.copy()
+
+    @property
+    def weights(self):
+        """Normalised particle weights ``(N,)``, a copy."""
+        with self._lock:
+            return self._weights.copy()
+
+    def initialize(self, pose, std=None, covariance=None):
+        """Draw the particles around a pose.
+
+        Parameters
+        ----------
+        pose : array_like, shape (3,)
+            ``[x, y, theta]``, metres and radians.
+        std : array_like, shape (3,), optional
+            Standard deviations in x, y, theta; ``(initial_position_std, initial_position_std,
+            initial_heading_std)`` when omitted (0.1 m, 0.1 m, 0.1 rad).
+        covariance : array_like, shape (3, 3), optional
+            A full covariance (as /initialpose carries) instead of ``std``.
+        """
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"initial pose must be three finite numbers [x, y, theta], got {pose!r}")
+        n = self.num_particles
+        with self._lock:
+            if covariance is not None:
+                covariance = np.asarray(covariance, dtype=float)
+                if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
+                    raise ValueError(f"initial covariance must be a finite 3x3 matrix, got shape {covariance.shape}")
+                # eigh of the symmetric part tolerates the semi-definite covariances RViz sends.
+                values, vectors = np.linalg.eigh((covariance + covariance.T) / 2)
+                offsets = (self.rng.standard_normal((n, 3)) * np.sqrt(np.clip(values, 0.0, None))) @ vectors.T
+            else:
+                c = self.config
+                std = (c.initial_position_std, c.initial_position_std, c.initial_heading_std) if std is None else std
+                std = np.asarray(std, dtype=float)
+                if std.shape != (3,) or not np.all(np.isfinite(std)) or np.any(std < 0):
+                    raise ValueError(f"initial std must be three non-negative numbers, got {std!r}")
+                offsets = self.rng.standard_normal((n, 3)) * std
+            self._set_particles(pose + offsets)
+
+    def initialize_global(self):
+        """Spread the particles uniformly over free space with uniform headings (global localisation)."""
+        with self._lock:
+            self._set_particles(self._uniform_free_poses(self.num_particles))
+
+    def _uniform_free_poses(self, count):
+        pick = self.rng.integers(0, self._free_rows.size, count)
+        cells = np.column_stack([self._free_cols[pick], self._free_rows[pick]]) + self.rng.uniform(0, 1, (count, 2))
+        headings = self.rng.uniform(-np.pi, np.pi, count)
+        return np.column_stack([self.grid.grid_to_world(cells), headings])
+
+    def set_particles(self, particles, weights=None):
+        """Replace the particle set (e.g. to restore a saved belief).
+
+        Parameters
+        ----------
+        particles : array_like, shape (num_particles, 3)
+        weights : array_like, shape (num_particles,), optional
+            Non-negative, normalised here; uniform when omitted.
+        """
+        particles = np.array(particles, dtype=float)
+        if particles.shape != (self.num_particles, 3) or not np.all(np.isfinite(particles)):
+            raise ValueError(f"particles must be finite with shape ({self.num_particles}, 3), got {particles.shape}")
+        with self._lock:
+            self._set_particles(particles)
+            if weights is not None:
+                weights = np.asarray(weights, dtype=float)
+                if weights.shape != (self.num_particles,) or not np.all(np.isfinite(weights)) or weights.sum() <= 0:
+                    raise ValueError("weights must be finite, non-negative and not all zero, one per particle")
+                self._weights = weights / weights.sum()
+                self._weights_uniform = False
+
+    def _set_particles(self, particles):
+        n = self.num_particles
+        particles[:, 2] = wrap_angle(particles[:, 2])
+        self._particles = particles
+        self._weights = np.full(n, 1.0 / n)
+        self._weights_uniform = True
+        self._log_w_slow = self._log_w_fast = None
+
+    def predict(self, odometry):
+        """Move every particle by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
+
+        Raises
+        ------
+        ValueError
+            If the odometry is not three finite numbers; the particles are left as they were.
+        """
+        odometry = np.asarray(odometry, dtype=float)
+        if odometry.shape != (3,) or not np.all(np.isfinite(odometry)):
+            raise ValueError(f"odometry must be three finite numbers [dx, dy, dtheta], got {odometry!r}")
+        with self._lock:
+            self._particles = self.motion_model.evaluate(self._particles, odometry)
+
+    def update(self, ranges, angles):
+        """Weight the particles by a lidar scan and resample.
+
+        Parameters
+        ----------
+        ranges : array_like, shape (M,)
+            The full scan's ranges, metres; NaN, infinite or negative values are handled per ``invalid_ranges``.
+        angles : array_like, shape (M,)
+            Increasing beam angles relative to the lidar, radians. The filter scores ``num_beams_per_particle``
+            of them spread evenly over ``scan_field_of_view``.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            The pose estimate after the update.
+        """
+        ranges = np.asarray(ranges, dtype=float)
+        angles = np.asarray(angles, dtype=float)
+        if ranges.shape != angles.shape or ranges.ndim != 1 or ranges.size == 0:
+            raise ValueError(f"a scan needs as many ranges as angles, got {ranges.shape} and {angles.shape}")
+        if not np.all(np.isfinite(angles)):
+            raise ValueError("scan angles must be finite")
+        beams = self._beams_for(angles)
+        with self._lock:
+            log_likelihood = self.sensor_model.log_likelihood(self._particles, ranges[beams], angles[beams])
+            self._weigh(log_likelihood, beam_count=beams.size)
+            return self._estimate()
+
+    def _beams_for(self, angles):
+        key = (angles.size, angles[0], angles[-1])
+        cached_key, beams = self._beam_cache
+        if cached_key != key:
+            beams = self.sensor_model.select_beams(angles)
+            self._beam_cache = (key, beams)
+        return beams
+
+    def _weigh(self, log_likelihood, beam_count):
+        n = self.num_particles
+        if self._weights_uniform:
+            log_prior = np.full(n, -math.log(n))
+        else:
+            with np.errstate(divide="ignore"):  # a weight that underflowed to 0 is a log-weight of -inf
+                log_prior = np.log(self._weights)
+        posterior = np.empty(n)
+        if _posterior_weights(log_prior, log_likelihood, posterior) == -math.inf:
+            return  # the scan tells nothing (every particle equally impossible): keep the current belief
+        inject = self._injection_probability(log_prior, log_likelihood, beam_count) if self.config.recovery else 0.0
+        self._weights = posterior
+        self._weights_uniform = False
+        wants_resample = self.config.resample_when == "always" or (
+            effective_sample_size(posterior) < self.config.ess_threshold * n
+        )
+        if wants_resample or inject > 0:
+            self._resample_particles(inject)
+
+    def _injection_probability(self, log_prior, log_likelihood, beam_count):
+        """Augmented MCL on the per-beam likelihood, so that the rates do not depend on the number of beams."""
+        scale = self.sensor_model.squash_exponent * max(beam_count, 1)
+        per_beam = np.nan_to_num(log_likelihood, nan=-np.inf) / scale
+        log_w_avg = _logsumexp(log_prior + per_beam)
+        if self._log_w_slow is None:
+            self._log_w_slow = self._log_w_fast = log_w_avg
+        a_slow, a_fast = self.config.alpha_slow, self.config.alpha_fast
+        self._log_w_slow = np.logaddexp(np.log1p(-a_slow) + self._log_w_slow, np.log(a_slow) + log_w_avg)
+        self._log_w_fast = np.logaddexp(np.log1p(-a_fast) + self._log_w_fast, np.log(a_fast) + log_w_avg)
+        return max(0.0, 1.0 - float(np.exp(self._log_w_fast - self._log_w_slow)))
+
+    def _resample_particles(self, inject_probability):
+        n = self.num_particles
+        particles = np.take(self._particles, self._resample(self._weights, self.rng), axis=0)
+        injected = int(self.rng.binomial(n, inject_probability)) if inject_probability > 0 else 0
+        if injected:
+            particles[self.rng.choice(n, injected, replace=False)] = self._uniform_free_poses(injected)
+        self.last_injected = injected
+        self._particles = particles
+        self._weights = np.full(n, 1.0 / n)
+        self._weights_uniform = True
+
+    def estimate(self):
+        """The pose estimate ``[x, y, theta]``: weighted mean position and weighted circular mean heading."""
+        with self._lock:
+            return self._estimate()
+
+    def _estimate(self):
+        return _weighted_pose_mean(self._particles, self._weights)
+
+    def covariance(self):
+        """Weighted covariance ``(3, 3)`` of the particles about the estimate, heading residuals wrapped."""
+        with self._lock:
+            mean = self._estimate()
+            residuals = self._particles - mean
+            residuals[:, 2] = wrap_angle(residuals[:, 2])
+            return (residuals * self._weights[:, None]).T @ residuals
+
+    def effective_sample_size(self):
+        """``1 / sum(w^2)`` of the normalised weights: N for uniform weights, 1 when one particle holds all."""
+        with self._lock:
+            return effective_sample_size(self._weights)
+
+    def convergence(self, radius=None):
+        """Percentage of the particle weight within ``radius`` (default ``convergence_radius``, 0.1 m) of the mean.
+
+        With uniform weights (after every resampling) this is the seed report's percentage of particles.
+        """
+        radius = self.config.convergence_radius if radius is None else radius
+        with self._lock:
+            mean = self._weights @ self._particles[:, :2]
+            inside = np.hypot(*(self._particles[:, :2] - mean).T) <= radius
+            return 100.0 * float(self._weights[inside].sum())
