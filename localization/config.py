@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 
 MOTION_MODELS = ("proportional", "odometry")
@@ -74,8 +75,9 @@ class FilterConfig:
                 if not isinstance(value, bool):
                     raise ValueError(f"{f.name}: expected true or false, got {value!r}")
             elif isinstance(f.default, int):
-                if isinstance(value, bool) or not isinstance(value, int):
+                if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                     raise ValueError(f"{f.name}: expected an integer, got {value!r}")
+                object.__setattr__(self, f.name, int(value))
             elif isinstance(f.default, float):
                 if not _is_number(value):
                     raise ValueError(f"{f.name}: expected a number, got {value!r}")
@@ -93,8 +95,20 @@ class FilterConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}: expected one of {list(allowed)}, got {getattr(self, name)!r}")
-        if self.num_particles < 1:
-            raise ValueError(f"num_particles: expected a positive integer, got {self.num_particles}")
+        for name in ("num_particles", "num_beams_per_particle", "scan_theta_discretization"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {getattr(self, name)}")
+        if self.table_width < 2:
+            raise ValueError(f"table_width: expected an integer >= 2, got {self.table_width}")
+        for name in ("scan_field_of_view", "lidar_scale_to_map_scale", "sigma_hit", "squash_exponent"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected a positive number, got {getattr(self, name)}")
+        for name in ("alpha_hit", "alpha_short", "alpha_max", "alpha_rand", "range_min"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: expected a non-negative number, got {getattr(self, name)}")
+        for name in ("initial_position_std", "initial_heading_std"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: expected a non-negative standard deviation, got {getattr(self, name)}")
         if not 0.0 < self.ess_threshold <= 1.0:
             raise ValueError(f"ess_threshold: expected a fraction in (0, 1], got {self.ess_threshold}")
         if not 0.0 < self.alpha_slow < self.alpha_fast <= 1.0:
@@ -145,4 +159,4 @@ class FilterConfig:
 
 
 def _is_number(value):
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)

@@ -48,7 +48,7 @@ def print_raycast(grid, args):
 def print_filter(grid, args):
     print(
         f"\nFull update (predict + update with resampling + estimate), {numba.get_num_threads()} threads, "
-        "particles spread over free space, 1081-beam scan, 100 beams scored"
+        "1081-beam scan, 100 beams scored"
     )
     rows = bench_filter(grid, seed=args.seed)
     print(
@@ -57,16 +57,18 @@ def print_filter(grid, args):
             [
                 ("method", "method", "s"),
                 ("particles", "particles", "d"),
-                ("ms", "ms/update", ".3f"),
-                ("updates_per_s", "updates/s", ".0f"),
+                ("spread_ms", "spread ms", ".3f"),
+                ("spread_per_s", "spread updates/s", ".0f"),
+                ("tracking_ms", "tracking ms", ".3f"),
+                ("tracking_per_s", "tracking updates/s", ".0f"),
                 ("peak_rss_mb", "peak RSS MB", ".0f"),
             ],
         )
     )
     by_key = {(r["method"], r["particles"]): r for r in rows}
     for n in sorted({r["particles"] for r in rows}):
-        ratio = by_key[("plain", n)]["ms"] / by_key[("lookup", n)]["ms"]
-        print(f"lookup vs plain ray marching at {n} particles: {ratio:.1f}x faster")
+        ratio = by_key[("plain", n)]["spread_ms"] / by_key[("lookup", n)]["spread_ms"]
+        print(f"lookup vs the plain way at {n} particles (spread): {ratio:.1f}x faster")
     print(f"startup (second start, map + lookup cache + numba cache + first update): {startup_seconds(args.map):.2f} s")
 
 

@@ -1,7 +1,8 @@
 """Full-update benchmark of the particle filter: predict + update (with resampling) + estimate.
 
-Particles are spread uniformly over free space before every timed update, the hardest case for the memory
-system, as the reference figures for RangeLibc were measured. The same update is also timed "the plain way": a
+Each timed update starts from the same particle cloud: spread uniformly over free space (the hardest case for
+the memory system, as the reference figures for RangeLibc were measured) or tracking around the true pose. The
+same update is also timed "the plain way": a
 numba kernel, parallel over particles, that sphere-traces every beam on the distance field and looks the result up
 in the sensor model table.
 """
@@ -80,13 +81,14 @@ def _scan_at(grid, pose):
     return range_method(grid, "exact").ranges(pose, angles)[0], angles
 
 
-def _time_updates(pf, ranges, angles, odometry, min_seconds):
-    pf.initialize_global()
+def _time_updates(pf, cloud, ranges, angles, odometry, min_seconds):
+    """Median seconds of predict + update + estimate, restoring the same particle cloud before each one."""
+    pf.set_particles(cloud)
     pf.predict(odometry)
     pf.update(ranges, angles)  # compile or load numba's cache outside the timing
     timings = []
     while sum(timings) < min_seconds or len(timings) < 5:
-        pf.initialize_global()
+        pf.set_particles(cloud)
         started = time.perf_counter()
         pf.predict(odometry)
         pf.update(ranges, angles)
@@ -96,15 +98,20 @@ def _time_updates(pf, ranges, angles, odometry, min_seconds):
 
 
 def bench_filter(grid, seed=0, counts=PARTICLE_COUNTS, min_seconds=1.0):
-    """Median time of one full update for each range method and particle count, and the plain way.
+    """Median time of one full update for each range method, particle count and cloud, and the plain way.
+
+    Two clouds: ``spread``, uniform over free space (global localisation, every particle in its own table row),
+    and ``tracking``, 0.1 m / 0.1 rad around the pose of the scan (the car's steady state).
 
     Returns
     -------
     list of dict
-        ``method``, ``particles``, ``ms``, ``updates_per_s``, ``peak_rss_mb`` (the process's peak so far).
+        ``method``, ``particles``, ``spread_ms``, ``spread_per_s``, ``tracking_ms``, ``tracking_per_s``,
+        ``peak_rss_mb`` (the process's peak so far).
     """
     centres = grid.free_cell_centres()
-    ranges, angles = _scan_at(grid, np.array([*centres[len(centres) // 2], 0.0]))
+    pose = np.array([*centres[len(centres) // 2], 0.0])
+    ranges, angles = _scan_at(grid, pose)
     odometry = np.array([0.05, 0.0, 0.01])
     rows = []
     for name in (*RANGE_METHODS, "plain"):
@@ -114,16 +121,18 @@ def bench_filter(grid, seed=0, counts=PARTICLE_COUNTS, min_seconds=1.0):
                 pf = ParticleFilter(grid, n, rng=rng, sensor_model=PlainSensorModel(grid))
             else:
                 pf = ParticleFilter(grid, n, rng=rng, range_method=name)
-            seconds = _time_updates(pf, ranges, angles, odometry, min_seconds if n <= 4000 or name == "lookup" else 0.3)
-            rows.append(
-                {
-                    "method": name,
-                    "particles": n,
-                    "ms": seconds * 1e3,
-                    "updates_per_s": 1.0 / seconds,
-                    "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                }
-            )
+            pf.initialize_global()
+            clouds = {"spread": pf.particles}
+            pf.initialize(pose)
+            clouds["tracking"] = pf.particles
+            seconds = min_seconds if n <= 4000 or name == "lookup" else 0.3
+            row = {"method": name, "particles": n}
+            for cloud_name, cloud in clouds.items():
+                median = _time_updates(pf, cloud, ranges, angles, odometry, seconds)
+                row[f"{cloud_name}_ms"] = median * 1e3
+                row[f"{cloud_name}_per_s"] = 1.0 / median
+            row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            rows.append(row)
     return rows
 
 

@@ -1,0 +1,234 @@
+"""The particle filter: tracking and convergence on Stata, global localisation, recovery, estimates, bad input."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from conftest import box_room
+
+from localization.geometry import compose, relative, wrap_angle
+from localization.map import OccupancyGrid
+from localization.particle_filter import ParticleFilter
+from localization.raycast import range_method
+from localization.sensor_model import SensorModel
+
+SCAN_ANGLES = np.linspace(-np.radians(135), np.radians(135), 1081)
+
+
+def l_room(resolution=0.05):
+    """An asymmetric L-shaped room, 8 m x 6 m with a 4 m x 3 m corner cut out and a pillar: no symmetry."""
+    nx, ny = round(8.0 / resolution), round(6.0 / resolution)
+    free = np.zeros((ny, nx), dtype=bool)
+    free[1:-1, 1:-1] = True
+    free[round(3.0 / resolution) :, round(4.0 / resolution) :] = False  # the cut-out corner (upper right)
+    pillar = slice(round(1.5 / resolution), round(1.9 / resolution))
+    free[pillar, round(2.0 / resolution) : round(2.4 / resolution)] = False
+    return OccupancyGrid(~free, np.ones_like(free), resolution, [0.0, 0.0, 0.0], name="l_room")
+
+
+def drive(pf, scanner, truth, rng, odometry_noise=0.02, range_noise=0.01):
+    """Feed the filter noisy odometry and ray-cast scans along a true trajectory; returns the estimates."""
+    estimates = []
+    for previous, pose in itertools.pairwise(truth):
+        odometry = relative(previous, pose)
+        pf.predict(odometry * (1 + rng.normal(0, odometry_noise, 3)))
+        scan = scanner.ranges(pose, SCAN_ANGLES)[0] + rng.normal(0, range_noise, SCAN_ANGLES.size)
+        estimates.append(pf.update(scan, SCAN_ANGLES))
+    return np.array(estimates)
+
+
+def trajectory(start, speed, yaw_rates, dt=0.025):
+    poses = [np.asarray(start, dtype=float)]
+    for omega in yaw_rates:
+        poses.append(compose(poses[-1], [speed * dt, 0.0, omega * dt]))
+    return np.array(poses)
+
+
+def position_errors(estimates, truth):
+    return np.hypot(*(estimates[:, :2] - truth[1:, :2]).T)
+
+
+@pytest.fixture(scope="module")
+def room():
+    return l_room()
+
+
+@pytest.fixture(scope="module")
+def room_sensor(room, tmp_path_factory):
+    """The L-room's lookup sensor model, built once into a private cache and shared by the filters below."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("LOCALIZATION_CACHE_DIR", str(tmp_path_factory.mktemp("lookup-cache")))
+        return SensorModel(room, range_method="lookup")
+
+
+@pytest.fixture(scope="module")
+def stata_scanner(stata_map):
+    return range_method(stata_map, "exact", max_range=10.0)
+
+
+def stata_hallway_run(stata_map):
+    """10 s down the Stata hallway from the RSS simulator's start (0, 0) at 1.5 m/s, weaving by +-0.2 rad."""
+    t = np.arange(400) * 0.025
+    yaw_rates = -0.2 * (2 * np.pi / 5) * np.cos(2 * np.pi * t / 5)
+    truth = trajectory([0.0, 0.0, 0.0], 1.5, yaw_rates)
+    assert np.all(stata_map.is_free(truth[:, :2]))
+    return truth
+
+
+def test_tracks_a_known_trajectory_on_stata_within_a_decimetre(stata_map, stata_scanner):
+    rng = np.random.default_rng(11)
+    truth = stata_hallway_run(stata_map)
+    pf = ParticleFilter(stata_map, 200, rng=np.random.default_rng(12))
+    pf.initialize(truth[0])
+    errors = position_errors(drive(pf, stata_scanner, truth, rng), truth)
+    assert errors.max() < 0.1
+    assert np.sqrt(np.mean(errors**2)) < 0.05
+
+
+def test_converges_from_half_a_metre_off(stata_map, stata_scanner):
+    rng = np.random.default_rng(21)
+    truth = stata_hallway_run(stata_map)
+    pf = ParticleFilter(stata_map, 500, rng=np.random.default_rng(22))
+    pf.initialize(truth[0] + [0.0, 0.5, 0.0])  # the default cloud, 0.1 m, around a pose 0.5 m to the side
+    assert np.hypot(*pf.estimate()[:2]) > 0.45
+    errors = position_errors(drive(pf, stata_scanner, truth, rng), truth)
+    assert errors[80:].max() < 0.1  # and has converged after 2 s
+    assert pf.convergence() > 90.0
+
+
+def test_global_localisation_finds_the_pose_in_an_asymmetric_room(room, room_sensor):
+    grid = room
+    rng = np.random.default_rng(31)
+    truth = trajectory([0.8, 0.5, 0.0], 0.8, np.full(120, 0.2))
+    assert np.all(grid.is_free(truth[:, :2]))
+    pf = ParticleFilter(grid, 3000, rng=np.random.default_rng(32), sensor_model=room_sensor)
+    pf.initialize_global()
+    assert np.hypot(*(pf.estimate()[:2] - truth[0, :2])) > 1.0  # a uniform cloud's mean is nowhere near
+    errors = position_errors(drive(pf, range_method(grid, "exact"), truth, rng), truth)
+    assert errors[-40:].max() < 0.1
+
+
+def kidnapped_run(grid, sensor_model, recovery, seed):
+    """Track at one pose for 1 s, then the car is carried 5 m away; returns the position errors after that."""
+    rng = np.random.default_rng(seed)
+    scanner = range_method(grid, "exact")
+    before = trajectory([1.0, 1.0, 0.0], 0.5, np.zeros(40))
+    after = trajectory([6.0, 1.5, 2.0], 0.0, np.zeros(200))
+    pf = ParticleFilter(grid, 1000, rng=np.random.default_rng(seed + 1), sensor_model=sensor_model, recovery=recovery)
+    pf.initialize(before[0])
+    assert position_errors(drive(pf, scanner, before, rng), before).max() < 0.1
+    return position_errors(drive(pf, scanner, after, rng), after)
+
+
+@pytest.mark.parametrize("seed", [41, 51])
+def test_recovery_relocalises_after_a_kidnapping_and_without_it_the_filter_stays_lost(room, room_sensor, seed):
+    assert kidnapped_run(room, room_sensor, recovery=False, seed=seed)[-20:].min() > 1.0
+    assert kidnapped_run(room, room_sensor, recovery=True, seed=seed)[-20:].max() < 0.15
+
+
+def test_heading_estimate_across_the_seam():
+    grid = box_room(6.0)
+    pf = ParticleFilter(grid, 4000, rng=np.random.default_rng(61))
+    pf.initialize([0.0, 0.0, np.pi - 0.01], std=(0.05, 0.05, 0.05))
+    headings = pf.particles[:, 2]
+    assert headings.min() < -3.0 and headings.max() > 3.0  # the cloud really straddles +-pi
+    assert abs(wrap_angle(pf.estimate()[2] - (np.pi - 0.01))) < 4 * 0.05 / np.sqrt(4000)
+    # The heading variance is the cloud's, not the ~pi^2 a naive variance across the seam would give.
+    standard_error = 0.05**2 * np.sqrt(2 / 4000)
+    assert abs(pf.covariance()[2, 2] - 0.05**2) < 4 * standard_error
+
+
+def test_tracks_a_turn_in_place_across_the_seam(room, room_sensor):
+    grid = room
+    rng = np.random.default_rng(62)
+    truth = trajectory([2.0, 1.0, 2.8], 0.0, np.full(80, 0.5))  # from 2.8 rad through pi to -2.5 rad
+    pf = ParticleFilter(grid, 300, rng=np.random.default_rng(63), sensor_model=room_sensor)
+    pf.initialize(truth[0])
+    estimates = drive(pf, range_method(grid, "exact"), truth, rng)
+    heading_errors = np.abs(wrap_angle(estimates[:, 2] - truth[1:, 2]))
+    assert truth[-1, 2] < -2.0 and heading_errors.max() < np.radians(3)
+
+
+def test_convergence_by_hand():
+    pf = ParticleFilter(box_room(6.0), 10, rng=np.random.default_rng(0))
+    pf.set_particles([[0.0, 0.0, 0.0]] * 7 + [[1.0, 0.0, 0.0]] * 3)
+    # Mean x = 0.3: the seven are 0.3 m from it and the three 0.7 m.
+    assert pf.convergence() == 0.0
+    assert pf.convergence(radius=0.5) == pytest.approx(70.0)
+    assert pf.convergence(radius=0.8) == pytest.approx(100.0)
+    pf.set_particles([[0.0, 0.0, 0.0]] * 7 + [[1.0, 0.0, 0.0]] * 3, weights=[1.0] * 7 + [7.0 / 3] * 3)
+    np.testing.assert_allclose(pf.estimate(), [0.5, 0.0, 0.0], atol=1e-12)
+    assert pf.convergence(radius=0.6) == pytest.approx(100.0)
+    assert pf.effective_sample_size() == pytest.approx(1 / (7 * (1 / 14) ** 2 + 3 * (7 / 3 / 14) ** 2))
+
+
+def test_initial_covariance_is_sampled():
+    pf = ParticleFilter(box_room(6.0), 20_000, rng=np.random.default_rng(71))
+    covariance = np.array([[0.04, 0.01, 0.0], [0.01, 0.09, 0.0], [0.0, 0.0, 0.01]])
+    pf.initialize([0.5, -0.5, 1.0], covariance=covariance)
+    standard_error = np.sqrt((covariance**2 + np.outer(np.diag(covariance), np.diag(covariance))) / 20_000)
+    assert np.all(np.abs(pf.covariance() - covariance) < 4 * standard_error)
+
+
+def test_ess_policy_resamples_only_when_the_weights_degenerate():
+    grid = box_room(6.0)
+    truth = np.array([0.5, 0.2, 0.3])
+    scan = range_method(grid, "exact").ranges(truth, SCAN_ANGLES)[0]
+    weak = ParticleFilter(grid, 500, np.random.default_rng(81), range_method="exact", resample_when="ess")
+    faint = ParticleFilter(
+        grid, 500, np.random.default_rng(81), range_method="exact", resample_when="ess", squash_exponent=1e-4
+    )
+    for pf in (weak, faint):
+        pf.initialize(truth, std=(0.3, 0.3, 0.2))
+        pf.update(scan, SCAN_ANGLES)
+    # A faint likelihood keeps the ESS above half: the weights stay unequal and no particle moved.
+    assert faint.effective_sample_size() > 250 and np.ptp(faint.weights) > 0
+    # The full likelihood collapses the ESS below half: the filter resampled to equal weights.
+    assert np.ptp(weak.weights) == 0 and weak.effective_sample_size() == pytest.approx(500)
+
+
+def test_same_seed_same_particles():
+    grid = box_room(6.0)
+    scan = range_method(grid, "exact").ranges([0.0, 0.0, 0.0], SCAN_ANGLES)[0]
+    runs = []
+    for seed in (5, 5, 6):
+        pf = ParticleFilter(grid, 200, rng=np.random.default_rng(seed), range_method="exact")
+        pf.initialize([0.0, 0.0, 0.0])
+        pf.predict([0.1, 0.0, 0.05])
+        pf.update(scan, SCAN_ANGLES)
+        runs.append(pf.particles)
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert not np.array_equal(runs[0], runs[2])
+
+
+def test_a_thousand_beams_give_finite_normalised_weights():
+    grid = box_room(6.0)
+    scan = range_method(grid, "exact").ranges([0.0, 0.0, 0.0], SCAN_ANGLES)[0]
+    pf = ParticleFilter(grid, 300, np.random.default_rng(9), range_method="exact", num_beams_per_particle=1000)
+    pf.initialize([0.0, 0.0, 0.0], std=(0.2, 0.2, 0.1))
+    pf.update(scan, SCAN_ANGLES)
+    assert np.all(np.isfinite(pf.weights)) and pf.weights.sum() == pytest.approx(1.0)
+    assert np.hypot(*pf.estimate()[:2]) < 0.05
+
+
+def test_bad_input_is_rejected_or_survived():
+    grid = box_room(6.0)
+    pf = ParticleFilter(grid, 100, rng=np.random.default_rng(3), range_method="exact")
+    pf.initialize([0.0, 0.0, 0.0])
+    before = pf.particles
+    with pytest.raises(ValueError, match="odometry"):
+        pf.predict([np.nan, 0.0, 0.0])
+    np.testing.assert_array_equal(pf.particles, before)
+    with pytest.raises(ValueError, match="as many ranges as angles"):
+        pf.update(np.ones(10), np.linspace(-1, 1, 11))
+    with pytest.raises(ValueError, match="angles must be finite"):
+        pf.update(np.ones(3), np.array([0.0, np.nan, 1.0]))
+    with pytest.raises(ValueError, match="initial pose"):
+        pf.initialize([0.0, np.inf, 0.0])
+    with pytest.raises(ValueError, match="particles must be finite"):
+        pf.set_particles(np.zeros((5, 3)))
+    # A scan of nothing but invalid ranges is scored as max-range returns: no NaN reaches the pose.
+    estimate = pf.update(np.full(SCAN_ANGLES.size, np.nan), SCAN_ANGLES)
+    assert np.all(np.isfinite(estimate)) and np.all(np.isfinite(pf.weights))
