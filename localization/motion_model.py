@@ -181,7 +181,7 @@ class MotionModel:
         particles = _check_particles(particles)
         odometry = _check_odometry(odometry)
         noisy = not self.deterministic
-        sigma = np.abs(odometry) * self._noise_array + self._floor_array
+        sigma = self.sigma(odometry)
         normals = self.rng.standard_normal(particles.shape) if noisy else _NO_NORMALS
         moved = np.empty_like(particles)
         _move(particles, odometry, sigma, normals, noisy, moved)
