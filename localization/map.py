@@ -1,15 +1,20 @@
-"""Occupancy grid maps in the ROS map_server format.
+"""Occupancy grid maps in the ROS map_server format, and finding them by name.
 
 An :class:`OccupancyGrid` holds boolean ``occupied`` and ``known`` arrays of shape ``(height, width)``, indexed
 ``[row, col]`` with row 0 the map's origin row (the image's bottom row: the loader flips the image once). Cell
 ``(col, row)`` covers ``[col, col + 1) x [row, row + 1)`` in grid units; the grid frame is placed in the world by
 ``origin = (x, y, yaw)``, the world pose of the corner of cell ``(0, 0)``.
+
+A map given as a path (it has a folder part or ends in ``.yaml``) is used as it is. A bare name such as
+``stata_basement`` is looked up as ``<folder>/<name>.yaml`` in the project's ``maps/`` folder, then in each folder
+of ``RACESIM_MAP_PATH`` (:func:`find_map`, :func:`load_map`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+import os
 from functools import cached_property
 from pathlib import Path
 
@@ -23,6 +28,9 @@ from localization.geometry import rotation_matrix
 MAP_MODES = ("trinary", "scale", "raw")
 REQUIRED_YAML_KEYS = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 ROS_OCCUPIED, ROS_FREE, ROS_UNKNOWN = 100, 0, -1
+MAP_PATH_VARIABLE = "RACESIM_MAP_PATH"
+PROJECT_MAPS_DIR = Path(__file__).resolve().parent.parent / "maps"
+DEFAULT_MAP = "basement_loop"
 
 
 class MapFileError(ValueError):
@@ -185,6 +193,36 @@ class OccupancyGrid:
         col = np.where(inside, cells[..., 0], 0)
         row = np.where(inside, cells[..., 1], 0)
         return inside & self.free[row, col]
+
+    @cached_property
+    def _free_cells(self):
+        rows, cols = np.nonzero(self.free)
+        return cols, rows
+
+    def sample_free_poses(self, count, rng):
+        """Poses spread uniformly over free space: a free cell, a point in it and a heading, all uniform.
+
+        Parameters
+        ----------
+        count : int
+        rng : numpy.random.Generator
+
+        Returns
+        -------
+        ndarray, shape (count, 3)
+            World poses, m and rad.
+
+        Raises
+        ------
+        ValueError
+            If the map has no free cell.
+        """
+        cols, rows = self._free_cells
+        if cols.size == 0:
+            raise ValueError(f"{self.name}: the map has no free cell to put a pose in")
+        pick = rng.integers(0, cols.size, count)
+        cells = np.column_stack([cols[pick], rows[pick]]) + rng.uniform(0.0, 1.0, (count, 2))
+        return np.column_stack([self.grid_to_world(cells), rng.uniform(-np.pi, np.pi, count)])
 
     def free_cell_centres(self):
         """World coordinates of the centres of all free cells, ``(M, 2)`` metres, row-major order."""
@@ -376,3 +414,53 @@ def _classify_pixels(gray, opaque, mode, negate, occupied_thresh, free_thresh):
         occupied &= opaque
         free &= opaque
     return occupied, occupied | free
+
+
+class MapNotFoundError(FileNotFoundError):
+    """No map of that name on the search path; the message lists the folders searched."""
+
+
+def map_search_path():
+    """The folders searched for a map name, in order: the project's ``maps/``, then ``$RACESIM_MAP_PATH``."""
+    extra = [Path(p) for p in os.environ.get(MAP_PATH_VARIABLE, "").split(os.pathsep) if p]
+    return [PROJECT_MAPS_DIR, *extra]
+
+
+def find_map(name_or_path):
+    """Resolve a map name or path to the path of its YAML file.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A YAML path, or a bare map name looked up on :func:`map_search_path`.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    MapNotFoundError
+        Naming every place looked in and what to pass instead.
+    """
+    text = str(name_or_path)
+    candidate = Path(text).expanduser()
+    if candidate.suffix in (".yaml", ".yml") or os.sep in text or (os.altsep and os.altsep in text):
+        if candidate.is_file():
+            return candidate
+        raise MapNotFoundError(f"map file {candidate} does not exist; pass the path of a map_server YAML file")
+    looked_in = []
+    for folder in map_search_path():
+        path = folder / f"{text}.yaml"
+        if path.is_file():
+            return path
+        looked_in.append(str(path))
+    raise MapNotFoundError(
+        f"no map named {text!r}: looked for " + ", ".join(looked_in) + f". Pass the path of a map YAML, or add its "
+        f"folder to the {MAP_PATH_VARIABLE} environment variable (folders separated by {os.pathsep!r})."
+    )
+
+
+def load_map(name_or_path=DEFAULT_MAP, unknown_is_occupied=True):
+    """Load a map by name or path (see :func:`find_map`); the project's own map by default."""
+    return OccupancyGrid.from_yaml(find_map(name_or_path), unknown_is_occupied=unknown_is_occupied)

@@ -101,8 +101,7 @@ class ParticleFilter:
         self.sensor_model = sensor_model or SensorModel(grid, **config.sensor_model_settings())
         self._resample = RESAMPLERS[config.resampler]
         self._lock = threading.RLock()
-        self._free_rows, self._free_cols = np.nonzero(grid.free)
-        if self._free_rows.size == 0:
+        if not grid.free.any():
             raise ValueError(f"{grid.name}: the map has no free cell to put particles in")
         self._beam_cache = (None, None)
         self._log_w_slow = self._log_w_fast = None
@@ -173,13 +172,7 @@ class ParticleFilter:
     def initialize_global(self):
         """Spread the particles uniformly over free space with uniform headings (global localisation)."""
         with self._lock:
-            self._set_particles(self._uniform_free_poses(self.num_particles))
-
-    def _uniform_free_poses(self, count):
-        pick = self.rng.integers(0, self._free_rows.size, count)
-        cells = np.column_stack([self._free_cols[pick], self._free_rows[pick]]) + self.rng.uniform(0, 1, (count, 2))
-        headings = self.rng.uniform(-np.pi, np.pi, count)
-        return np.column_stack([self.grid.grid_to_world(cells), headings])
+            self._set_particles(self.grid.sample_free_poses(self.num_particles, self.rng))
 
     def set_particles(self, particles, weights=None):
         """Replace the particle set (e.g. to restore a saved belief).
@@ -296,7 +289,7 @@ class ParticleFilter:
         particles = np.take(self._particles, self._resample(self._weights, self.rng), axis=0)
         injected = int(self.rng.binomial(n, inject_probability)) if inject_probability > 0 else 0
         if injected:
-            particles[self.rng.choice(n, injected, replace=False)] = self._uniform_free_poses(injected)
+            particles[self.rng.choice(n, injected, replace=False)] = self.grid.sample_free_poses(injected, self.rng)
         self.last_injected = injected
         self._particles = particles
         self._weights = np.full(n, 1.0 / n)

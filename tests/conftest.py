@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localization.map import OccupancyGrid
-from localization.map_search import MapNotFoundError, load_map
+from localization.map import MapNotFoundError, OccupancyGrid, load_map
 
 
 def box_room(inner_m=10.0, resolution=0.05, wall_cells=1, origin_yaw=0.0):

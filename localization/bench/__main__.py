@@ -13,7 +13,7 @@ import numpy as np
 from localization.bench.filter_bench import bench_filter, startup_seconds
 from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
 from localization.bench.table import format_table
-from localization.map_search import MapNotFoundError, load_map
+from localization.map import MapNotFoundError, load_map
 
 BENCHES = ("raycast", "filter")
 

@@ -140,7 +140,7 @@ STARTUP_SCRIPT = """
 import sys, time
 started = time.perf_counter()
 import numpy as np
-from localization.map_search import load_map
+from localization.map import load_map
 from localization.particle_filter import ParticleFilter
 grid = load_map(sys.argv[1])
 pf = ParticleFilter(grid, 4000, rng=np.random.default_rng(0))

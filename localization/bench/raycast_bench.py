@@ -14,14 +14,6 @@ FIELD_OF_VIEW_RAD = 4.71
 MAX_RANGE_M = 10.0
 
 
-def random_free_poses(grid, count, rng):
-    """Poses uniformly spread over the free cells of ``grid``, ``(count, 3)``: position anywhere in the cell."""
-    rows, cols = np.nonzero(grid.free)
-    pick = rng.integers(0, rows.size, count)
-    cells = np.column_stack([cols[pick], rows[pick]]) + rng.uniform(0.0, 1.0, (count, 2))
-    return np.column_stack([grid.grid_to_world(cells), rng.uniform(-np.pi, np.pi, count)])
-
-
 def _rays_per_second(method, poses, angles, min_seconds=0.5):
     method.ranges(poses[:8], angles)  # compile or load from numba's cache outside the timing
     calls, started = 0, time.perf_counter()
@@ -42,7 +34,7 @@ def bench_raycast(grid, rng, num_poses=10_000, threads=(1, 2)):
         One row per method: ``method``, ``build_s`` (construction, table build included when not cached),
         ``cached_start_s`` (a second construction), ``memory_mb``, and ``mrays_per_s_<k>t`` per thread count.
     """
-    poses = random_free_poses(grid, num_poses, rng)
+    poses = grid.sample_free_poses(num_poses, rng)
     angles = np.linspace(-FIELD_OF_VIEW_RAD / 2, FIELD_OF_VIEW_RAD / 2, BEAMS)
     rows = []
     for name in RANGE_METHODS:

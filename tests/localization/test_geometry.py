@@ -59,3 +59,20 @@ def test_circular_mean_across_the_seam():
     angles = np.array([np.pi - 0.1, -np.pi + 0.1, np.pi - 0.05, -np.pi + 0.05])
     assert abs(wrap_angle(circular_mean(angles) - np.pi)) < 1e-12
     assert circular_mean([0.0, 1.0], weights=[3.0, 1.0]) == pytest.approx(np.arctan2(np.sin(1.0), 3 + np.cos(1.0)))
+
+
+def test_single_pose_fast_paths_equal_the_vectorised_ones():
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        a = np.array([*rng.normal(size=2) * 5, rng.uniform(-4, 4)])
+        b = np.array([*rng.normal(size=2) * 5, rng.uniform(-4, 4)])
+        np.testing.assert_allclose(compose(a, b), compose(a[None], b[None])[0], atol=1e-12)
+        assert -np.pi <= compose(a, b)[2] < np.pi
+        vx, vy, omega, dt = rng.normal(size=4)
+        np.testing.assert_allclose(
+            integrate_twist(float(vx), float(vy), float(omega), float(dt)),
+            integrate_twist(np.array([vx]), vy, omega, dt)[0],
+            atol=1e-12,
+        )
+    # phi = 2e-9: dy = (phi / 2) vx dt = 2e-9.
+    np.testing.assert_allclose(integrate_twist(1.0, 0.0, 1e-9, 2.0), [2.0, 2e-9, 2e-9], atol=1e-15)

@@ -12,8 +12,7 @@ import pytest
 import yaml
 from PIL import Image
 
-from localization.map import MapFileError, OccupancyGrid
-from localization.map_search import MapNotFoundError, find_map
+from localization.map import MapFileError, MapNotFoundError, OccupancyGrid, find_map
 
 OCC, FREE, UNK = 0, 254, 205  # gray values: black is occupied, near-white is free, 205 is just unknown
 O, F, U = 100, 0, -1  # the ROS occupancy values that occupancy_values() returns

@@ -1,4 +1,4 @@
-"""Tests for localization.map_search: finding a map by name on RACESIM_MAP_PATH, or by path."""
+"""Tests for localization.map: finding a map by name on RACESIM_MAP_PATH, or by path."""
 
 import os
 
@@ -7,7 +7,7 @@ import pytest
 import yaml
 from PIL import Image
 
-from localization.map_search import (
+from localization.map import (
     MAP_PATH_VARIABLE,
     PROJECT_MAPS_DIR,
     MapNotFoundError,

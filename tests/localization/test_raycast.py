@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from conftest import box_room
 
-from localization.bench.raycast_bench import random_free_poses
 from localization.map import OccupancyGrid
 from localization.raycast import RANGE_METHODS, LookupRangeMethod, range_method
 
@@ -94,7 +93,7 @@ def test_unknown_cells_block_rays_unless_told_otherwise():
 
 def test_ray_marching_matches_exact_within_a_cell_on_stata(stata_map):
     rng = np.random.default_rng(7)
-    poses = random_free_poses(stata_map, 3000, rng)
+    poses = stata_map.sample_free_poses(3000, rng)
     angles = np.linspace(-2.355, 2.355, 100)
     exact = range_method(stata_map, "exact").ranges(poses, angles)
     marching = range_method(stata_map, "ray_marching").ranges(poses, angles)
@@ -104,7 +103,7 @@ def test_ray_marching_matches_exact_within_a_cell_on_stata(stata_map):
 def test_lookup_is_exact_at_cell_centres_and_bin_headings_on_stata(stata_map, stata_lookup):
     rng = np.random.default_rng(8)
     lookup = stata_lookup
-    poses = random_free_poses(stata_map, 3000, rng)
+    poses = stata_map.sample_free_poses(3000, rng)
     centres = stata_map.cell_to_world(stata_map.world_to_cell(poses[:, :2]))
     bin_width = 2 * np.pi / 500
     headings = np.round((poses[:, 2] - stata_map.origin[2]) / bin_width) * bin_width + stata_map.origin[2]
@@ -118,7 +117,7 @@ def test_lookup_error_on_stata_is_the_discretization_error(stata_map, stata_look
     """Off the cell centres and bin headings the error is what snapping to them costs, except at grazing walls."""
     rng = np.random.default_rng(9)
     lookup = stata_lookup
-    poses = random_free_poses(stata_map, 3000, rng)
+    poses = stata_map.sample_free_poses(3000, rng)
     angles = np.linspace(-2.355, 2.355, 100)
     exact = range_method(stata_map, "exact").ranges(poses, angles)
     error = np.abs(lookup.ranges(poses, angles) - exact)

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from conftest import box_room
 
-from localization.bench.raycast_bench import random_free_poses
 from localization.geometry import compose
 from localization.sensor_model import SensorModel, _log_likelihood_ranges
 
@@ -114,7 +113,7 @@ def test_lidar_scale_changes_the_pixel_size():
 def test_fused_lookup_scoring_equals_scoring_the_lookup_ranges(stata_map):
     model = SensorModel(stata_map, range_method="lookup")
     rng = np.random.default_rng(3)
-    particles = random_free_poses(stata_map, 2000, rng)
+    particles = stata_map.sample_free_poses(2000, rng)
     observation = model.range_method.ranges([0.0, 0.0, 0.0], model.beam_angles)[0]
     ranges = model.range_method.ranges(particles, model.beam_angles)
     generic = np.empty(len(particles))

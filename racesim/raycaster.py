@@ -1,0 +1,503 @@
+"""Ray casting against world line segments: what the simulated lidar sees of the walls the car collides with.
+
+The simulator's walls are line segments (the pymunk ``Segment`` shapes traced from the occupancy map), so the
+lidar intersects rays with those same segments, independently of the filter's grid ray casting.
+
+A :class:`SegmentRaycaster` indexes the segments once in a uniform grid of coarse cells (``cell_size`` metres; CSR
+layout: ``cell_start`` and ``cell_segments``). A ray walks the coarse cells it crosses in order (Amanatides-Woo)
+and tests only the segments listed in the current cell. A segment listed in several cells can be hit beyond the
+current cell, so a hit is accepted only when it lies no further than where the ray leaves the current cell;
+otherwise the walk goes on. Segments are registered in every cell they actually cross, the cell grown by a
+margin far above rounding error, so a hit on a cell boundary is found from either side.
+
+Hit rules, shared by the kernels and documented for tests that check them against a reference: a ray is
+``origin + t (cos h, sin h)``, ``t >= 0``; a segment ``a + u (b - a)`` is closed and grown by
+``SEGMENT_END_TOLERANCE`` of its length at both ends (``u`` in ``[-tol, 1 + tol]``), so a ray through the shared
+endpoint of two walls (a corner) cannot slip between them. A ray parallel to a segment (to ``PARALLEL_TOLERANCE``,
+so that headings such as ``np.pi``, whose sine is 1.2e-16, count as exact) hits it only if the segment lies on
+the ray's line (both ends within ``LINE_TOLERANCE``), at its nearest point ahead (0 if the ray starts on it). A
+circle is hit where the ray enters it, at 0 when the ray starts inside.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+SEGMENT_END_TOLERANCE = 1e-9
+"""Growth of each segment at both ends, as a fraction of its length (see the module docstring)."""
+
+MAX_CELLS = 20_000_000
+"""Most coarse cells an index may have (160 MB of ``cell_start``), against a ``cell_size`` typed in cm."""
+
+PARALLEL_TOLERANCE = 1e-12
+"""A ray and a segment closer than this to parallel (sine of the angle between them) count as parallel."""
+
+LINE_TOLERANCE = 1e-9
+"""A segment parallel to a ray lies on the ray's line when both its ends are this close to it, metres."""
+
+_END = SEGMENT_END_TOLERANCE
+_CELL_MARGIN = 1e-9
+"""How far each coarse cell is grown, as a fraction of ``cell_size``, when segments are registered in cells."""
+
+_BLOCK = 32
+"""Rays per block of neighbouring rays that the parallel kernels deal to the threads in turn."""
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _nearer_segment_hit(px, py, c, s, ax, ay, ex, ey, best):
+    """``min(best, t)`` for the hit ``t`` of the ray ``(px, py) + t (c, s)`` on the segment ``a + u e``.
+
+    The ray's parameter ``t`` and the segment's ``u`` are ``cross(w, e) / cross(d, e)`` and
+    ``cross(w, d) / cross(d, e)`` with ``w = a - p``; ``u`` is tested on its numerator.
+    """
+    wx = ax - px
+    wy = ay - py
+    denom = c * ey - s * ex  # |e| sin(angle between ray and segment)
+    t_num = wx * ey - wy * ex
+    u_num = wx * s - wy * c  # signed distance of a from the ray's line
+    # Flip signs so that the denominator is positive, then test without branches (``&``, not ``and``): most
+    # segments of a cell are missed in ways a branch predictor cannot guess.
+    if denom < 0.0:
+        denom = -denom
+        t_num = -t_num
+        u_num = -u_num
+    parallel = denom <= PARALLEL_TOLERANCE * (abs(ex) + abs(ey))
+    crossing = (not parallel) & (t_num >= 0.0) & (u_num >= -_END * denom) & (u_num <= (1.0 + _END) * denom)
+    # The division is made whatever the outcome (error_model="numpy": x / 0 is inf, not an exception), so that
+    # consecutive tests do not wait on each other through ``best``: only a one-cycle min links them.
+    t = t_num / denom
+    best = min(best, t if crossing else math.inf)
+    if not parallel:
+        return best
+    # Parallel: a hit only if the segment lies on the ray's line, at its nearest point ahead.
+    if abs(u_num) > LINE_TOLERANCE or abs(u_num - denom) > LINE_TOLERANCE:
+        return best
+    ta = wx * c + wy * s
+    tb = (wx + ex) * c + (wy + ey) * s
+    if ta < 0.0 and tb < 0.0:
+        return best
+    return min(max(min(ta, tb), 0.0), best)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _hit_circle(px, py, c, s, cx, cy, r):
+    """Distance along the ray to where it enters the circle; 0 from inside; inf on a miss."""
+    wx = px - cx
+    wy = py - cy
+    q = wx * wx + wy * wy - r * r
+    if q <= 0.0:
+        return 0.0
+    b = wx * c + wy * s
+    if b >= 0.0:  # outside and heading away
+        return math.inf
+    disc = b * b - q
+    if disc < 0.0:
+        return math.inf
+    # The nearer root -b - sqrt(disc), written as q / (-b + sqrt(disc)) to avoid cancellation.
+    return q / (-b + math.sqrt(disc))
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _hit_obstacles(px, py, c, s, circles, extra):
+    """Nearest hit among the few obstacles tested against every ray (circles ``(K, 3)``, segments ``(P, 4)``)."""
+    best = math.inf
+    for k in range(circles.shape[0]):
+        t = _hit_circle(px, py, c, s, circles[k, 0], circles[k, 1], circles[k, 2])
+        if t < best:
+            best = t
+    for k in range(extra.shape[0]):
+        ax = extra[k, 0]
+        ay = extra[k, 1]
+        best = _nearer_segment_hit(px, py, c, s, ax, ay, extra[k, 2] - ax, extra[k, 3] - ay, best)
+    return best
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_data):
+    """Distance along the ray to the nearest indexed segment, or inf beyond ``max_range``.
+
+    ``cell_data`` holds, for each entry of the CSR lists, the segment as ``[ax, ay, ex, ey]`` (start and
+    direction), copied so that a cell's segments are contiguous in memory.
+    """
+    inf = math.inf
+    if px != px or py != py or c != c or s != s:  # NaN origin or heading: no answer, and no wild cell index
+        return math.nan
+    x1 = x0 + nx * cell
+    y1 = y0 + ny * cell
+    # Clip the ray to the grid's box (slab method); a ray that never enters it hits no wall.
+    t_lo = 0.0
+    t_hi = max_range
+    if c != 0.0:
+        inv_c = 1.0 / c
+        ta = (x0 - px) * inv_c
+        tb = (x1 - px) * inv_c
+        t_lo = max(t_lo, min(ta, tb))
+        t_hi = min(t_hi, max(ta, tb))
+    else:
+        inv_c = inf
+        if px < x0 or px > x1:
+            return inf
+    if s != 0.0:
+        inv_s = 1.0 / s
+        ta = (y0 - py) * inv_s
+        tb = (y1 - py) * inv_s
+        t_lo = max(t_lo, min(ta, tb))
+        t_hi = min(t_hi, max(ta, tb))
+    else:
+        inv_s = inf
+        if py < y0 or py > y1:
+            return inf
+    if t_lo > t_hi:
+        return inf
+    ix = min(max(math.floor((px + t_lo * c - x0) / cell), 0), nx - 1)
+    iy = min(max(math.floor((py + t_lo * s - y0) / cell), 0), ny - 1)
+    step_x = 1 if c > 0.0 else -1
+    step_y = 1 if s > 0.0 else -1
+    # Boundary of the current cell the ray leaves through, per axis (unused when the ray is axis-aligned).
+    off_x = 1 if c > 0.0 else 0
+    off_y = 1 if s > 0.0 else 0
+    t_next_x = (x0 + (ix + off_x) * cell - px) * inv_c if c != 0.0 else inf
+    t_next_y = (y0 + (iy + off_y) * cell - py) * inv_s if s != 0.0 else inf
+    best = inf  # nearest hit so far; trusted once it lies within the current cell
+    while True:
+        t_exit = min(t_next_x, t_next_y)
+        cid = iy * nx + ix
+        for k in range(cell_start[cid], cell_start[cid + 1]):
+            best = _nearer_segment_hit(
+                px, py, c, s, cell_data[k, 0], cell_data[k, 1], cell_data[k, 2], cell_data[k, 3], best
+            )
+        if best <= t_exit:
+            return best if best <= max_range else inf
+        if t_exit >= max_range:
+            return inf
+        if t_next_x < t_next_y:
+            ix += step_x
+            if ix < 0 or ix >= nx:
+                break
+            t_next_x = (x0 + (ix + off_x) * cell - px) * inv_c
+        else:
+            iy += step_y
+            if iy < 0 or iy >= ny:
+                break
+            t_next_y = (y0 + (iy + off_y) * cell - py) * inv_s
+    # Off the grid. Every segment lies a cell inside it, so a pending hit cannot be left here but by rounding.
+    return best if best <= max_range else inf
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _cast_rays(n_lanes, origins, headings, max_range, x0, y0, cell, nx, ny, cell_start, cell_data, circles, extra, out):
+    n = headings.shape[0]
+    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    # Each thread takes every n_lanes-th block of neighbouring rays: neighbouring beams cost alike and visit the
+    # same cells, so the threads share the cheap and the expensive parts of a scan evenly and keep their caches.
+    for lane in numba.prange(n_lanes):
+        for block in range(lane, n_blocks, n_lanes):
+            for i in range(block * _BLOCK, min(n, (block + 1) * _BLOCK)):
+                px = origins[i, 0]
+                py = origins[i, 1]
+                c = math.cos(headings[i])
+                s = math.sin(headings[i])
+                t = _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_data)
+                t_obstacle = _hit_obstacles(px, py, c, s, circles, extra)
+                if t_obstacle < t and t_obstacle <= max_range:
+                    t = t_obstacle
+                out[i] = t
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _cast_poses(
+    n_lanes, poses, cos_beam, sin_beam, max_range, x0, y0, cell, nx, ny, cell_start, cell_data, circles, extra, out
+):
+    n_poses = poses.shape[0]
+    n_beams = cos_beam.shape[0]
+    cos_pose = np.empty(n_poses)
+    sin_pose = np.empty(n_poses)
+    for p in range(n_poses):
+        cos_pose[p] = math.cos(poses[p, 2])
+        sin_pose[p] = math.sin(poses[p, 2])
+    n = n_poses * n_beams
+    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    for lane in numba.prange(n_lanes):  # blocks dealt to the threads as in _cast_rays
+        for block in range(lane, n_blocks, n_lanes):
+            for i in range(block * _BLOCK, min(n, (block + 1) * _BLOCK)):
+                p = i // n_beams
+                b = i - p * n_beams
+                px = poses[p, 0]
+                py = poses[p, 1]
+                # The direction of heading theta + angle by the angle-sum formulas, from cosines computed once.
+                c = cos_pose[p] * cos_beam[b] - sin_pose[p] * sin_beam[b]
+                s = sin_pose[p] * cos_beam[b] + cos_pose[p] * sin_beam[b]
+                t = _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_data)
+                t_obstacle = _hit_obstacles(px, py, c, s, circles, extra)
+                if t_obstacle < t and t_obstacle <= max_range:
+                    t = t_obstacle
+                out[p, b] = t
+
+
+@numba.njit(cache=True)
+def _crosses_box(ax, ay, bx, by, lo_x, lo_y, hi_x, hi_y):
+    """Whether segment ``a b`` meets the box, given that their bounding boxes overlap (separating axis test)."""
+    ex = bx - ax
+    ey = by - ay
+    # Signed side of each box corner with respect to the segment's line; all strictly on one side: no contact.
+    d0 = ex * (lo_y - ay) - ey * (lo_x - ax)
+    d1 = ex * (lo_y - ay) - ey * (hi_x - ax)
+    d2 = ex * (hi_y - ay) - ey * (lo_x - ax)
+    d3 = ex * (hi_y - ay) - ey * (hi_x - ax)
+    return not ((d0 > 0.0 and d1 > 0.0 and d2 > 0.0 and d3 > 0.0) or (d0 < 0.0 and d1 < 0.0 and d2 < 0.0 and d3 < 0.0))
+
+
+@numba.njit(cache=True)
+def _register(segments, x0, y0, cell, nx, ny, fill, cell_start, cell_segments):
+    """Count (``fill`` False) or list (``fill`` True) the cells each segment crosses, cells grown by a margin.
+
+    Counting adds into ``cell_start[cid + 1]``; listing writes into ``cell_segments`` at positions advanced in a
+    copy of ``cell_start``, so each cell lists its segments in increasing index order.
+    """
+    margin = _CELL_MARGIN * cell
+    cursor = cell_start[:-1].copy()
+    for m in range(segments.shape[0]):
+        ax, ay, bx, by = segments[m, 0], segments[m, 1], segments[m, 2], segments[m, 3]
+        i_lo = max(math.floor((min(ax, bx) - margin - x0) / cell), 0)
+        i_hi = min(math.floor((max(ax, bx) + margin - x0) / cell), nx - 1)
+        j_lo = max(math.floor((min(ay, by) - margin - y0) / cell), 0)
+        j_hi = min(math.floor((max(ay, by) + margin - y0) / cell), ny - 1)
+        for j in range(j_lo, j_hi + 1):
+            lo_y = y0 + j * cell - margin
+            hi_y = y0 + (j + 1) * cell + margin
+            for i in range(i_lo, i_hi + 1):
+                lo_x = x0 + i * cell - margin
+                hi_x = x0 + (i + 1) * cell + margin
+                if _crosses_box(ax, ay, bx, by, lo_x, lo_y, hi_x, hi_y):
+                    cid = j * nx + i
+                    if fill:
+                        cell_segments[cursor[cid]] = m
+                        cursor[cid] += 1
+                    else:
+                        cell_start[cid + 1] += 1
+
+
+def _as_array(value, columns, name):
+    """A C-contiguous float64 ``(n, columns)`` array of finite values, ``(0, columns)`` for None."""
+    if value is None:
+        return np.empty((0, columns), dtype=np.float64)
+    array = np.ascontiguousarray(value, dtype=np.float64)
+    if array.ndim == 1 and array.size == columns:
+        array = array.reshape(1, columns)
+    if array.ndim != 2 or array.shape[1] != columns:
+        raise ValueError(f"{name} must have shape (n, {columns}), got {np.shape(value)}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite")
+    return array
+
+
+def _lanes():
+    """How many lanes the parallel kernels split rays into: numba's thread pool size.
+
+    An attribute read, where ``numba.get_num_threads()`` takes two locks (2 us, a tenth of a small scan). With
+    fewer active threads than lanes, the lanes are shared out among the active threads.
+    """
+    return numba.config.NUMBA_NUM_THREADS
+
+
+def _check_max_range(max_range):
+    if not (max_range > 0.0 and math.isfinite(max_range)):
+        raise ValueError(f"max_range must be a positive finite number of metres, got {max_range!r}")
+    return float(max_range)
+
+
+class SegmentRaycaster:
+    """Nearest hits of rays on a fixed set of world line segments, plus a few moving obstacles per call.
+
+    Parameters
+    ----------
+    segments : ndarray, shape (M, 4)
+        World line segments ``[x0, y0, x1, y1]``, metres. Zero-length segments are ignored.
+    cell_size : float
+        Edge of the coarse cells of the acceleration grid, metres. About the length of a typical wall piece
+        is a good choice; the result does not depend on it.
+
+    Attributes
+    ----------
+    segments : ndarray, shape (M', 4)
+        The indexed segments (zero-length ones dropped), read-only.
+    cell_size : float
+        Metres.
+    grid_origin : tuple of float
+        World ``(x, y)`` of the grid's lower-left corner, metres.
+    grid_shape : tuple of int
+        ``(ny, nx)`` coarse cells; cell ``(i, j)`` has id ``j * nx + i``.
+    cell_start : ndarray of int64, shape (nx * ny + 1,)
+        Cell ``cid`` lists ``cell_segments[cell_start[cid]:cell_start[cid + 1]]``.
+    cell_segments : ndarray of int64, shape (K,)
+        Indices into :attr:`segments`.
+    """
+
+    def __init__(self, segments, cell_size=0.5):
+        segments = np.ascontiguousarray(segments, dtype=np.float64)
+        if segments.ndim != 2 or segments.shape[1] != 4:
+            raise ValueError(f"segments must have shape (M, 4) [x0, y0, x1, y1], got {segments.shape}")
+        if not np.all(np.isfinite(segments)):
+            raise ValueError("segments must be finite")
+        if not (cell_size > 0.0 and math.isfinite(cell_size)):
+            raise ValueError(f"cell_size must be a positive finite number of metres, got {cell_size!r}")
+        keep = (segments[:, 0] != segments[:, 2]) | (segments[:, 1] != segments[:, 3])
+        segments = np.ascontiguousarray(segments[keep])
+        segments.setflags(write=False)
+        self.segments = segments
+        self.cell_size = float(cell_size)
+        if segments.shape[0]:
+            xs, ys = segments[:, 0::2], segments[:, 1::2]
+            lo = np.array([xs.min(), ys.min()]) - self.cell_size
+            hi = np.array([xs.max(), ys.max()]) + self.cell_size
+        else:
+            lo, hi = np.zeros(2), np.full(2, self.cell_size)
+        nx, ny = (int(n) for n in np.maximum(np.ceil((hi - lo) / self.cell_size), 1))
+        if nx * ny > MAX_CELLS:
+            raise ValueError(
+                f"cell_size {cell_size} m makes {nx} x {ny} coarse cells over the segments' extent, more than "
+                f"{MAX_CELLS}; choose a larger cell_size"
+            )
+        self.grid_origin = (float(lo[0]), float(lo[1]))
+        self.grid_shape = (ny, nx)
+        cell_start = np.zeros(nx * ny + 1, dtype=np.int64)
+        no_entries = np.empty(0, dtype=np.int64)
+        _register(segments, lo[0], lo[1], self.cell_size, nx, ny, False, cell_start, no_entries)
+        np.cumsum(cell_start, out=cell_start)
+        cell_segments = np.empty(cell_start[-1], dtype=np.int64)
+        _register(segments, lo[0], lo[1], self.cell_size, nx, ny, True, cell_start, cell_segments)
+        self.cell_start = cell_start
+        self.cell_segments = cell_segments
+        listed = segments[cell_segments]
+        self._cell_data = np.ascontiguousarray(
+            np.column_stack([listed[:, 0], listed[:, 1], listed[:, 2] - listed[:, 0], listed[:, 3] - listed[:, 1]])
+        ).reshape(-1, 4)
+        self._grid_args = (lo[0], lo[1], self.cell_size, nx, ny, self.cell_start, self._cell_data)
+        self._no_circles = np.empty((0, 3), dtype=np.float64)
+        self._no_segments = np.empty((0, 4), dtype=np.float64)
+        self._beam_cache = (np.empty(0), np.empty(0), np.empty(0))
+
+    def _obstacles(self, circles, extra_segments):
+        circles = self._no_circles if circles is None else _as_array(circles, 3, "circles")
+        extra = self._no_segments if extra_segments is None else _as_array(extra_segments, 4, "extra_segments")
+        if circles.shape[0] and np.any(circles[:, 2] < 0.0):
+            raise ValueError("circles must have non-negative radii")
+        return circles, extra
+
+    def cast(self, origins, headings, max_range, circles=None, extra_segments=None):
+        """Cast rays, each from its own origin.
+
+        Parameters
+        ----------
+        origins : ndarray, shape (R, 2)
+            Ray start points in the world, metres.
+        headings : ndarray, shape (R,)
+            Ray directions in the world, radians.
+        max_range : float
+            Range cap, metres.
+        circles : ndarray, shape (K, 3), optional
+            Circular obstacles ``[cx, cy, r]``, metres, tested against every ray.
+        extra_segments : ndarray, shape (P, 4), optional
+            More segments ``[x0, y0, x1, y1]`` tested against every ray (for instance the edges of moving boxes).
+
+        Returns
+        -------
+        ndarray of float64, shape (R,)
+            Distance to the nearest hit, metres; ``inf`` where nothing is hit within ``max_range``; 0 for a ray
+            that starts inside a circle; NaN for a ray whose origin or heading is NaN.
+        """
+        origins = np.ascontiguousarray(origins, dtype=np.float64)
+        headings = np.ascontiguousarray(headings, dtype=np.float64)
+        if origins.ndim != 2 or origins.shape[1] != 2 or headings.shape != origins.shape[:1]:
+            raise ValueError(f"origins must be (R, 2) and headings (R,), got {origins.shape} and {headings.shape}")
+        circles, extra = self._obstacles(circles, extra_segments)
+        out = np.empty(headings.shape[0], dtype=np.float64)
+        _cast_rays(
+            _lanes(),
+            origins,
+            headings,
+            _check_max_range(max_range),
+            *self._grid_args,
+            circles,
+            extra,
+            out,
+        )
+        return out
+
+    def scan(self, pose, angles, max_range, circles=None, extra_segments=None):
+        """Cast the beams of one sensor.
+
+        Parameters
+        ----------
+        pose : ndarray, shape (3,)
+            Sensor pose ``[x, y, theta]`` in the world, metres and radians.
+        angles : ndarray, shape (B,)
+            Beam angles relative to the sensor heading, radians.
+        max_range, circles, extra_segments
+            As in :meth:`cast`.
+
+        Returns
+        -------
+        ndarray of float64, shape (B,)
+            Metres, ``inf`` for no hit within ``max_range``.
+        """
+        poses = np.asarray(pose, dtype=np.float64).reshape(1, -1)
+        if poses.shape != (1, 3):
+            raise ValueError(f"pose must have shape (3,) [x, y, theta], got {np.shape(pose)}")
+        return self.scan_many(poses, angles, max_range, circles, extra_segments)[0]
+
+    def scan_many(self, poses, angles, max_range, circles=None, extra_segments=None):
+        """Cast the same beams from many sensor poses, in parallel over all rays.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (N, 3)
+            Sensor poses in the world, metres and radians.
+        angles : ndarray, shape (B,)
+            Beam angles relative to each pose's heading, radians.
+        max_range, circles, extra_segments
+            As in :meth:`cast`.
+
+        Returns
+        -------
+        ndarray of float64, shape (N, B)
+            Metres, ``inf`` for no hit within ``max_range``.
+        """
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        angles = np.ascontiguousarray(angles, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3 or angles.ndim != 1:
+            raise ValueError(f"poses must be (N, 3) and angles (B,), got {poses.shape} and {angles.shape}")
+        circles, extra = self._obstacles(circles, extra_segments)
+        cos_beam, sin_beam = self._beam_directions(angles)
+        out = np.empty((poses.shape[0], angles.shape[0]), dtype=np.float64)
+        _cast_poses(
+            _lanes(),
+            poses,
+            cos_beam,
+            sin_beam,
+            _check_max_range(max_range),
+            *self._grid_args,
+            circles,
+            extra,
+            out,
+        )
+        return out
+
+    def _beam_directions(self, angles):
+        """Cosines and sines of the beam angles, kept from the previous call when the angles are the same."""
+        cached = self._beam_cache
+        if cached[0].tobytes() == angles.tobytes():  # the fastest exact comparison of a thousand floats
+            return cached[1], cached[2]
+        cached = (angles.copy(), np.cos(angles), np.sin(angles))
+        self._beam_cache = cached  # one assignment, so a concurrent caller sees the old or the new triple
+        return cached[1], cached[2]
+
+    def __repr__(self):
+        ny, nx = self.grid_shape
+        return (
+            f"SegmentRaycaster({self.segments.shape[0]} segments, {nx}x{ny} cells of {self.cell_size} m, "
+            f"{self.cell_segments.size} cell entries)"
+        )

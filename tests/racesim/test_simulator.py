@@ -1,0 +1,145 @@
+"""The simulator: sensor rates on one clock, determinism, collisions, unmapped obstacles, teleport and reset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import box_room
+
+from racesim.messages import Collision, LaserScan, Odometry
+from racesim.simulator import Simulator
+from racesim.world import Obstacle, World
+
+
+@pytest.fixture(scope="module")
+def room():
+    return box_room(8.0)
+
+
+@pytest.fixture
+def sim(room):
+    simulator = Simulator(room, seed=1, start_pose=(-2.0, 0.0, 0.0))
+    yield simulator
+    simulator.close()
+
+
+def test_sensors_keep_their_rates_on_one_clock(sim):
+    sim.command(1.0, 0.1)
+    events = sim.advance(2.0)
+    stamps = [e.stamp for e in events]
+    scans = [e for e in events if isinstance(e, LaserScan)]
+    odometry = [e for e in events if isinstance(e, Odometry)]
+    assert np.all(np.diff([s.stamp for s in scans]) == pytest.approx(0.025))
+    assert np.all(np.diff([o.stamp for o in odometry]) == pytest.approx(0.02))
+    assert len(odometry) == 100 and len(scans) == 80
+    assert stamps == sorted(stamps)
+    assert sim.time == pytest.approx(2.0)
+
+
+def test_same_seed_same_run_bit_for_bit(room):
+    def run(seed):
+        simulator = Simulator(room, seed=seed, start_pose=(-2.0, 0.0, 0.0))
+        simulator.command(2.0, 0.2)
+        events = simulator.advance(1.5)
+        truth = simulator.ground_truth().pose
+        simulator.close()
+        scans = np.concatenate([e.ranges for e in events if isinstance(e, LaserScan)])
+        odometry = np.array([(e.vx, e.omega, *e.pose) for e in events if isinstance(e, Odometry)])
+        return scans, odometry, truth
+
+    a, b, c = run(7), run(7), run(8)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[0], c[0]) and not np.array_equal(a[1], c[1])
+    np.testing.assert_array_equal(a[2], c[2])  # the physics has no noise: the truth is the same
+
+
+def test_a_wall_stops_the_car_and_is_reported(sim):
+    sim.command(2.0, 0.0)
+    events = sim.advance(4.0)
+    collisions = [e for e in events if isinstance(e, Collision)]
+    assert collisions and collisions[0].other == "wall"
+    assert collisions[0].position[0] == pytest.approx(4.0, abs=0.05)  # the box room's wall at x = 4 m
+    assert collisions[0].speed > 1.5
+    pose = sim.ground_truth().pose
+    # base_link stays inside the room: the nose (0.45 m ahead of the rear axle) against the wall.
+    assert 3.3 < pose[0] < 3.6
+    assert sim.collisions == collisions
+
+
+def test_unmapped_obstacles_are_seen_and_hit_but_not_in_the_map(sim, room):
+    ahead = sim.scan().ranges[540]
+    assert ahead == pytest.approx(4.0 - (-2.0 + 0.275), abs=0.05)
+    sim.add_obstacle(Obstacle("crate", pose=(0.0, 0.0, 0.0), size=(0.4, 0.4)))
+    assert sim.scan().ranges[540] == pytest.approx(0.0 - 0.2 - (-2.0 + 0.275), abs=0.05)
+    assert room.is_free([0.0, 0.0])  # the filter's map knows nothing of it
+    sim.command(1.5, 0.0)
+    collisions = [e for e in sim.advance(2.0) if isinstance(e, Collision)]
+    assert collisions and collisions[0].other == "crate"
+    sim.remove_obstacle("crate")
+    assert sim.scan().ranges[540] > 3.0
+
+
+def test_obstacles_move_with_their_velocity(sim):
+    sim.add_obstacle(Obstacle("walker", pose=(1.0, 2.0, 0.0), radius=0.2, velocity=(0.0, -1.0, 0.0)))
+    sim.advance(1.0)
+    x, y, _ = sim.world.obstacle_poses()["walker"]
+    assert (x, y) == pytest.approx((1.0, 1.0), abs=1e-9)
+
+
+def test_teleport_is_invisible_to_odometry(sim):
+    sim.command(1.0, 0.0)
+    before = [e for e in sim.advance(1.0) if isinstance(e, Odometry)][-1].pose
+    sim.teleport((1.0, 2.0, 1.0))
+    np.testing.assert_allclose(sim.ground_truth().pose, [1.0, 2.0, 1.0], atol=1e-12)
+    after = next(e for e in sim.advance(0.05) if isinstance(e, Odometry)).pose
+    assert np.hypot(*(after[:2] - before[:2])) < 0.05  # the dead-reckoned pose carries on where it was
+    with pytest.raises(ValueError, match="teleport pose"):
+        sim.teleport((4.5, 0.0, 0.0))
+
+
+def test_a_seeded_reset_equals_a_fresh_simulator(room):
+    fresh = Simulator(room, seed=3, start_pose=(-2.0, 0.0, 0.0))
+    fresh.command(2.0, 0.3)
+    expected = [e.ranges for e in fresh.advance(1.0) if isinstance(e, LaserScan)]
+    fresh.close()
+    used = Simulator(room, seed=99, start_pose=(0.0, 0.0, 1.0))
+    used.command(3.0, -0.2)
+    used.advance(2.0)
+    used.reset((-2.0, 0.0, 0.0), seed=3)
+    used.command(2.0, 0.3)
+    again = [e.ranges for e in used.advance(1.0) if isinstance(e, LaserScan)]
+    used.close()
+    for a, b in zip(expected, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_one_world_hosts_one_car_at_a_time(room):
+    world = World(room)
+    first = Simulator(room, world=world, start_pose=(-2.0, 0.0, 0.0))
+    bodies = len(world.space.bodies)
+    first.close()
+    second = Simulator(room, world=world, start_pose=(2.0, 0.0, 0.0))
+    assert len(world.space.bodies) == bodies
+    second.close()
+
+
+def test_commands_are_clipped_or_refused(sim):
+    report = sim.command(50.0, -1.0)
+    assert report.speed == 10.0 and report.steering == -0.34
+    assert report.speed_clipped and report.steering_clipped
+    assert not sim.command(1.0, 0.1).speed_clipped
+    with pytest.raises(ValueError, match="finite"):
+        sim.command(float("nan"), 0.0)
+    with pytest.raises(ValueError, match="inside a wall or off the map"):
+        Simulator(box_room(8.0), start_pose=(3.9, 0.0, 0.0))
+
+
+def test_disturbance_hooks(sim):
+    sim.command(1.0, 0.0)
+    sim.advance(1.0)
+    sim.lidar_blocked = True
+    assert np.all(np.isinf(sim.scan().ranges))
+    sim.odometry_bias = (0.5, 0.0)
+    odometry = [e for e in sim.advance(0.2) if isinstance(e, Odometry)]
+    assert np.mean([o.vx for o in odometry]) == pytest.approx(1.5, rel=0.05)
