@@ -489,9 +489,11 @@ class SegmentRaycaster:
     def _beam_directions(self, angles):
         """Cosines and sines of the beam angles, kept from the previous call when the angles are the same."""
         cached = self._beam_cache
-        if cached[0].tobytes() == angles.tobytes():  # the fastest exact comparison of a thousand floats
+        # The same read-only array again (a lidar's own beams) needs no comparison of its values.
+        if angles is cached[0] or cached[0].tobytes() == angles.tobytes():
             return cached[1], cached[2]
-        cached = (angles.copy(), np.cos(angles), np.sin(angles))
+        kept = angles if not angles.flags.writeable else angles.copy()
+        cached = (kept, np.cos(angles), np.sin(angles))
         self._beam_cache = cached  # one assignment, so a concurrent caller sees the old or the new triple
         return cached[1], cached[2]
 

@@ -175,7 +175,7 @@ class Simulator:
         """Take a lidar scan now (also taken automatically at the lidar's rate)."""
         vx, vy, omega = self.car.base_link_velocity()
         laser_velocity = (vx, vy + omega * self.config.lidar.offset_x, omega)
-        circles, edges = self.world.obstacle_geometry()
+        circles, edges = self.world.obstacle_geometry() if self.world.obstacles else (None, None)
         scan = self.lidar.scan(self.time, self.laser_pose(), laser_velocity, circles=circles, extra_segments=edges)
         if self.lidar_blocked:
             return type(scan)(**{**scan.__dict__, "ranges": np.full_like(scan.ranges, np.inf)})
