@@ -272,25 +272,7 @@ class OdometryMotionModel:
         return rot1, trans, wrap_angle(dtheta - rot1)
 
     def evaluate(self, particles, odometry):
-        """Move the particles by one odometry step, with noise unless ``deterministic``.
-
-        Parameters
-        ----------
-        particles : ndarray, shape (N, 3)
-            Poses ``[x, y, theta]`` in the map frame, metres and radians. Not modified.
-        odometry : ndarray, shape (3,)
-            ``[dx, dy, dtheta]`` in the body frame of the previous pose, metres and radians.
-
-        Returns
-        -------
-        ndarray, shape (N, 3)
-            New float64 particles, headings wrapped to ``[-pi, pi)``.
-
-        Raises
-        ------
-        ValueError
-            If ``particles`` is not ``(N, 3)`` or ``odometry`` is not a finite ``(3,)`` vector.
-        """
+        """Move the particles by one odometry step; the contract of :meth:`MotionModel.evaluate`."""
         particles = _check_particles(particles)
         rot1, trans, rot2 = self.decompose(odometry)
         n = particles.shape[0]
