@@ -26,6 +26,10 @@ def wrap_angle(angle):
     float or ndarray
         The same angles in ``[-pi, pi)``, same shape.
     """
+    if isinstance(angle, float):  # one angle, on per-message paths: the math module is ten times cheaper
+        wrapped = math.fmod(angle + math.pi, TWO_PI)
+        wrapped = wrapped + math.pi if wrapped < 0 else wrapped - math.pi
+        return -math.pi if wrapped >= math.pi else wrapped
     wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, TWO_PI) - np.pi
     # np.mod can return exactly 2*pi for inputs a hair below a multiple of 2*pi, which lands on +pi.
     wrapped = np.where(wrapped >= np.pi, wrapped - TWO_PI, wrapped)

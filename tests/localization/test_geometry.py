@@ -76,3 +76,11 @@ def test_single_pose_fast_paths_equal_the_vectorised_ones():
         )
     # phi = 2e-9: dy = (phi / 2) vx dt = 2e-9.
     np.testing.assert_allclose(integrate_twist(1.0, 0.0, 1e-9, 2.0), [2.0, 2e-9, 2e-9], atol=1e-15)
+
+
+def test_wrap_angle_of_one_float_equals_the_array_path():
+    angles = np.concatenate([np.linspace(-20, 20, 4001), [np.pi, -np.pi, 3 * np.pi, np.nextafter(np.pi, 0)]])
+    for angle in angles:
+        one = wrap_angle(float(angle))
+        assert isinstance(one, float) and -np.pi <= one < np.pi
+        assert one == pytest.approx(wrap_angle(np.array([angle]))[0], abs=1e-12)
