@@ -173,3 +173,52 @@ def circular_mean(angles, weights=None):
     angles = np.asarray(angles, dtype=float)
     w = np.ones_like(angles) if weights is None else np.asarray(weights, dtype=float)
     return wrap_angle(np.arctan2(np.sum(w * np.sin(angles)), np.sum(w * np.cos(angles))))
+
+
+def yaw_to_quaternion(yaw):
+    """``(x, y, z, w)`` of a rotation by ``yaw`` radians about z: ``(0, 0, sin(yaw / 2), cos(yaw / 2))``."""
+    half = 0.5 * float(yaw)
+    return 0.0, 0.0, math.sin(half), math.cos(half)
+
+
+def quaternion_to_yaw(x, y, z, w):
+    """The rotation about z (ZYX Euler yaw) of a quaternion, in ``[-pi, pi)`` radians.
+
+    Scale- and sign-invariant: the quaternion need not be normalised, and ``q`` and ``-q`` give one yaw.
+
+    Raises
+    ------
+    ValueError
+        If a component is not finite or the quaternion is zero, so that no heading is defined.
+    """
+    x, y, z, w = float(x), float(y), float(z), float(w)
+    if not all(math.isfinite(v) for v in (x, y, z, w)):
+        raise ValueError(f"quaternion has a non-finite component: ({x}, {y}, {z}, {w})")
+    if x * x + y * y + z * z + w * w < 1e-12:
+        raise ValueError("quaternion is zero: no orientation is defined")
+    return wrap_angle(math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z))
+
+
+PLANAR_COVARIANCE_INDICES = (0, 1, 5)
+"""Rows and columns of x, y and yaw in a 6x6 pose covariance over ``(x, y, z, roll, pitch, yaw)``."""
+
+
+def planar_covariance_to_6x6(covariance):
+    """A 3x3 covariance over ``(x, y, yaw)`` as the 36 row-major entries of a 6x6 pose covariance (list of float).
+
+    Zero outside the rows and columns of x, y and yaw (:data:`PLANAR_COVARIANCE_INDICES`).
+    """
+    covariance = np.asarray(covariance, dtype=float)
+    if covariance.shape != (3, 3):
+        raise ValueError(f"expected a 3x3 covariance over (x, y, yaw), got shape {covariance.shape}")
+    full = np.zeros((6, 6))
+    full[np.ix_(PLANAR_COVARIANCE_INDICES, PLANAR_COVARIANCE_INDICES)] = covariance
+    return full.ravel().tolist()
+
+
+def planar_covariance_from_6x6(values):
+    """The 3x3 covariance over ``(x, y, yaw)`` inside 36 row-major 6x6 pose covariance entries, ``(3, 3)``."""
+    full = np.asarray(values, dtype=float)
+    if full.size != 36:
+        raise ValueError(f"expected 36 covariance entries (6x6), got {full.size}")
+    return full.reshape(6, 6)[np.ix_(PLANAR_COVARIANCE_INDICES, PLANAR_COVARIANCE_INDICES)].copy()

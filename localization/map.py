@@ -87,6 +87,7 @@ class OccupancyGrid:
         self.unknown_is_occupied = bool(unknown_is_occupied)
         self.name = str(name)
         self._rotation = rotation_matrix(origin[2])
+        self.cos_yaw, self.sin_yaw = float(self._rotation[0, 0]), float(self._rotation[1, 0])
 
     @property
     def height(self):
@@ -168,7 +169,7 @@ class OccupancyGrid:
         """World poses ``(N, 3)`` to grid poses ``(N, 3)``: position in cells, heading relative to the grid."""
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         # Written out component-wise: on a hot path, a (N, 2) @ (2, 2) matmul costs several times more.
-        cos_yaw, sin_yaw = self._rotation[0, 0], self._rotation[1, 0]
+        cos_yaw, sin_yaw = self.cos_yaw, self.sin_yaw
         dx = poses[:, 0] - self.origin[0]
         dy = poses[:, 1] - self.origin[1]
         grid = np.empty_like(poses)

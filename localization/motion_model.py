@@ -75,7 +75,8 @@ def _check_odometry(odometry):
     odometry = np.asarray(odometry, dtype=float)
     if odometry.shape != (3,):
         raise ValueError(f"odometry must have shape (3,) [dx, dy, dtheta], got shape {odometry.shape}")
-    if not np.all(np.isfinite(odometry)):
+    dx, dy, dtheta = odometry.tolist()  # three floats: cheaper to test one by one than through numpy
+    if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dtheta)):
         raise ValueError(f"odometry must be finite, got {odometry.tolist()}")
     return odometry
 
@@ -155,7 +156,9 @@ class MotionModel:
         ndarray, shape (3,)
             ``|d_i| k_i + floor_i``: metres, metres, radians.
         """
-        odometry = _check_odometry(odometry)
+        return self._sigma(_check_odometry(odometry))
+
+    def _sigma(self, odometry):
         return np.abs(odometry) * self._noise_array + self._floor_array
 
     def evaluate(self, particles, odometry):
@@ -181,7 +184,7 @@ class MotionModel:
         particles = _check_particles(particles)
         odometry = _check_odometry(odometry)
         noisy = not self.deterministic
-        sigma = self.sigma(odometry)
+        sigma = self._sigma(odometry)
         normals = self.rng.standard_normal(particles.shape) if noisy else _NO_NORMALS
         moved = np.empty_like(particles)
         _move(particles, odometry, sigma, normals, noisy, moved)

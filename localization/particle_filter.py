@@ -40,6 +40,35 @@ def _weighted_pose_mean(particles, weights):
 
 
 @numba.njit(cache=True)
+def _weighted_covariance(particles, weights, mean):
+    """Weighted covariance ``(3, 3)`` of ``(N, 3)`` particles about ``mean``, heading residuals wrapped."""
+    out = np.zeros((3, 3))
+    residual = np.empty(3)
+    for i in range(particles.shape[0]):
+        residual[0] = particles[i, 0] - mean[0]
+        residual[1] = particles[i, 1] - mean[1]
+        residual[2] = (particles[i, 2] - mean[2] + math.pi) % (2.0 * math.pi) - math.pi
+        for a in range(3):
+            for b in range(3):
+                out[a, b] += weights[i] * residual[a] * residual[b]
+    return out
+
+
+@numba.njit(cache=True)
+def _weight_within(particles, weights, radius):
+    """Total weight of the particles within ``radius`` of their weighted mean position."""
+    cx = cy = 0.0
+    for i in range(particles.shape[0]):
+        cx += weights[i] * particles[i, 0]
+        cy += weights[i] * particles[i, 1]
+    total = 0.0
+    for i in range(particles.shape[0]):
+        if math.hypot(particles[i, 0] - cx, particles[i, 1] - cy) <= radius:
+            total += weights[i]
+    return total
+
+
+@numba.njit(cache=True)
 def _posterior_weights(log_prior, log_likelihood, out):
     """Normalised ``exp(log_prior + log_likelihood)`` into ``out``; NaN counts as -inf.
 
@@ -79,20 +108,30 @@ class ParticleFilter:
     ----------
     grid : OccupancyGrid
         The map.
-    num_particles : int
-        Number of particles (lab: 200).
+    num_particles : int, optional
+        Number of particles (default: the lab's 200).
     rng : numpy.random.Generator, optional
         Source of every random draw; from ``seed`` (or fresh entropy) when omitted.
     motion_model, sensor_model : optional
         Model objects to use instead of those built from the settings; any object with the same ``evaluate`` /
         ``log_likelihood`` interface.
+    config : FilterConfig, optional
+        All the settings at once, instead of ``num_particles`` and ``**params`` (its ``motion_model`` field names
+        the model to build, which the ``motion_model`` argument cannot).
     **params
-        Any field of :class:`~localization.config.FilterConfig`.
+        Any field of :class:`~localization.config.FilterConfig` except ``motion_model``.
     """
 
-    def __init__(self, grid, num_particles=200, rng=None, motion_model=None, sensor_model=None, **params):
-        self.config = FilterConfig.from_mapping({"num_particles": num_particles, **params}, source="ParticleFilter")
-        config = self.config
+    def __init__(
+        self, grid, num_particles=None, rng=None, motion_model=None, sensor_model=None, *, config=None, **params
+    ):
+        if config is None:
+            if num_particles is not None:
+                params["num_particles"] = num_particles
+            config = FilterConfig.from_mapping(params, source="ParticleFilter")
+        elif params or num_particles is not None:
+            raise TypeError("pass either config or num_particles and settings, not both")
+        self.config = config
         self.grid = grid
         if rng is None:
             rng = np.random.default_rng(None if config.seed < 0 else config.seed)
@@ -212,7 +251,7 @@ class ParticleFilter:
             If the odometry is not three finite numbers; the particles are left as they were.
         """
         odometry = np.asarray(odometry, dtype=float)
-        if odometry.shape != (3,) or not np.all(np.isfinite(odometry)):
+        if odometry.shape != (3,) or not all(map(math.isfinite, odometry.tolist())):
             raise ValueError(f"odometry must be three finite numbers [dx, dy, dtheta], got {odometry!r}")
         with self._lock:
             self._particles = self.motion_model.evaluate(self._particles, odometry)
@@ -306,15 +345,12 @@ class ParticleFilter:
     def covariance(self):
         """Weighted covariance ``(3, 3)`` of the particles about the estimate, heading residuals wrapped."""
         with self._lock:
-            mean = self._estimate()
-            residuals = self._particles - mean
-            residuals[:, 2] = wrap_angle(residuals[:, 2])
-            return (residuals * self._weights[:, None]).T @ residuals
+            return _weighted_covariance(self._particles, self._weights, self._estimate())
 
     def effective_sample_size(self):
         """``1 / sum(w^2)`` of the normalised weights: N for uniform weights, 1 when one particle holds all."""
         with self._lock:
-            return effective_sample_size(self._weights)
+            return float(1.0 / np.dot(self._weights, self._weights))  # the weights are kept normalised
 
     def convergence(self, radius=None):
         """Percentage of the particle weight within ``radius`` (default ``convergence_radius``, 0.1 m) of the mean.
@@ -323,6 +359,4 @@ class ParticleFilter:
         """
         radius = self.config.convergence_radius if radius is None else radius
         with self._lock:
-            mean = self._weights @ self._particles[:, :2]
-            inside = np.hypot(*(self._particles[:, :2] - mean).T) <= radius
-            return 100.0 * float(self._weights[inside].sum())
+            return 100.0 * _weight_within(self._particles, self._weights, float(radius))

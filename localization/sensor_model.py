@@ -54,6 +54,33 @@ def _log_likelihood_lookup(
         out[p] = total
 
 
+@numba.njit(cache=True)
+def _lidar_grid_poses(particles, offset, origin, cos_yaw, sin_yaw, resolution):
+    """World particle poses ``(N, 3)`` to the grid poses (cells, grid heading) of lidars ``offset`` m ahead."""
+    out = np.empty_like(particles)
+    for i in range(particles.shape[0]):
+        theta = particles[i, 2]
+        dx = particles[i, 0] + offset * math.cos(theta) - origin[0]
+        dy = particles[i, 1] + offset * math.sin(theta) - origin[1]
+        out[i, 0] = (dx * cos_yaw + dy * sin_yaw) / resolution
+        out[i, 1] = (dy * cos_yaw - dx * sin_yaw) / resolution
+        out[i, 2] = theta - origin[2]
+    return out
+
+
+@numba.njit(cache=True)
+def _measured_pixels(observation, range_min, pixel_m, z_max, invalid_value):
+    """Ranges ``(B,)`` in metres to table rows; NaN, infinite, negative or short ranges get ``invalid_value``."""
+    out = np.empty(observation.shape[0], dtype=np.int64)
+    for b in range(observation.shape[0]):
+        z = observation[b]
+        if math.isfinite(z) and z >= range_min and z >= 0.0:
+            out[b] = min(math.floor(z / pixel_m + 0.5), z_max)
+        else:
+            out[b] = invalid_value
+    return out
+
+
 @numba.njit(cache=True, parallel=True)
 def _log_likelihood_ranges(ranges, z_px, log_table, inv_px, out):
     """Table scoring of ray-cast ranges ``(N, B)`` in metres: the sum over beams of ``log p(z | d)``."""
@@ -175,11 +202,9 @@ class SensorModel:
 
         Invalid beams (NaN, infinite, negative, below ``range_min``) become ``z_max`` or ``-1`` (dropped).
         """
-        observation = np.asarray(observation, dtype=float)
-        valid = np.isfinite(observation) & (observation >= self.range_min) & (observation >= 0.0)
-        safe = np.where(valid, observation, 0.0)
-        z = np.minimum(np.floor(safe / self.pixel_m + 0.5), self.z_max).astype(np.int64)
-        return np.where(valid, z, self.z_max if self.invalid_ranges == "max" else DROPPED_BEAM)
+        observation = np.asarray(observation, dtype=float).reshape(-1)
+        invalid = self.z_max if self.invalid_ranges == "max" else DROPPED_BEAM
+        return _measured_pixels(observation, float(self.range_min), float(self.pixel_m), int(self.z_max), invalid)
 
     def lidar_poses(self, particles):
         """Particle poses ``(N, 3)`` to the lidar's poses ``lidar_offset_x`` ahead of them, ``(N, 3)``."""
@@ -213,15 +238,19 @@ class SensorModel:
         if observation.shape != angles.shape:
             raise ValueError(f"observation has shape {observation.shape} but there are {angles.shape[0]} beam angles")
         z_px = self.measured_pixels(observation)
-        lidar = self.lidar_poses(particles)
-        out = np.empty(lidar.shape[0])
         inv_px = 1.0 / self.pixel_m
         method = self.range_method
         if isinstance(method, LookupRangeMethod):
+            grid = self.grid
+            particles = np.ascontiguousarray(np.atleast_2d(np.asarray(particles, dtype=float)))
+            grid_poses = _lidar_grid_poses(
+                particles, self.lidar_offset_x, grid.origin, grid.cos_yaw, grid.sin_yaw, grid.resolution
+            )
+            out = np.empty(grid_poses.shape[0])
             _log_likelihood_lookup(
                 method.table,
                 method.free_index,
-                np.ascontiguousarray(self.grid.poses_to_grid(lidar)),
+                grid_poses,
                 method.beam_bins(angles),
                 method.bins_per_radian,
                 method.quantum,
@@ -231,6 +260,8 @@ class SensorModel:
                 out,
             )
         else:
+            lidar = self.lidar_poses(particles)
+            out = np.empty(lidar.shape[0])
             ranges = method.ranges(lidar, angles)
             _log_likelihood_ranges(ranges, z_px, self._log_table, inv_px, out)
         return out * self.squash_exponent

@@ -232,3 +232,28 @@ def test_bad_input_is_rejected_or_survived():
     # A scan of nothing but invalid ranges is scored as max-range returns: no NaN reaches the pose.
     estimate = pf.update(np.full(SCAN_ANGLES.size, np.nan), SCAN_ANGLES)
     assert np.all(np.isfinite(estimate)) and np.all(np.isfinite(pf.weights))
+
+
+def test_covariance_is_the_weighted_covariance_with_wrapped_headings():
+    pf = ParticleFilter(box_room(), num_particles=4, rng=np.random.default_rng(0))
+    particles = np.array([[1.0, 2.0, np.pi - 0.1], [1.5, 2.0, -np.pi + 0.1], [1.0, 3.0, np.pi - 0.2], [0.5, 1.0, 3.0]])
+    weights = np.array([0.1, 0.2, 0.3, 0.4])
+    pf.set_particles(particles, weights)
+    mean = pf.estimate()
+    residuals = particles - mean
+    residuals[:, 2] = wrap_angle(residuals[:, 2])
+    expected = (residuals * weights[:, None]).T @ residuals
+    np.testing.assert_allclose(pf.covariance(), expected, rtol=1e-12, atol=1e-15)
+    assert pf.effective_sample_size() == pytest.approx(1.0 / np.sum(weights**2))
+
+
+def test_a_config_builds_the_filter_including_its_motion_model():
+    from localization.config import FilterConfig
+    from localization.motion_model import OdometryMotionModel
+
+    config = FilterConfig(num_particles=50, motion_model="odometry")
+    pf = ParticleFilter(box_room(), rng=np.random.default_rng(0), config=config)
+    assert pf.num_particles == 50
+    assert isinstance(pf.motion_model, OdometryMotionModel)
+    with pytest.raises(TypeError, match="either config or"):
+        ParticleFilter(box_room(), num_particles=50, config=config)
