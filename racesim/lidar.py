@@ -132,13 +132,16 @@ class LidarConfig:
 
     @property
     def angle_min(self):
-        """Angle of the first beam in the laser frame, rad: ``-field_of_view / 2``."""
-        return -0.5 * self.field_of_view
+        """Angle of the first beam in the laser frame, rad: ``-field_of_view / 2``, rounded to float32.
+
+        ``sensor_msgs/LaserScan`` carries its angles as float32, so a scan recorded in a bag keeps them exactly.
+        """
+        return float(np.float32(-0.5 * self.field_of_view))
 
     @property
     def angle_increment(self):
-        """Angle between neighbouring beams, rad."""
-        return self.field_of_view / (self.num_beams - 1)
+        """Angle between neighbouring beams, rad, rounded to float32 (as :attr:`angle_min`)."""
+        return float(np.float32(self.field_of_view / (self.num_beams - 1)))
 
     @property
     def time_increment(self):

@@ -1,6 +1,7 @@
 """What the simulator emits: sensor messages shaped like their ROS counterparts, and ground truth on the side.
 
-Times are simulated seconds on the simulator's one clock. Poses are float64 ``[x, y, theta]`` (metres, radians).
+Times are simulated seconds on the simulator's one clock; sensor stamps are whole nanoseconds (:func:`ros_stamp`),
+as a ROS time carries them. Poses are float64 ``[x, y, theta]`` (metres, radians).
 """
 
 from __future__ import annotations
@@ -8,6 +9,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+
+def ros_stamp(seconds):
+    """``seconds`` rounded to whole nanoseconds, so that a stamp survives a ROS message or a bag unchanged."""
+    return round(seconds * 1e9) / 1e9
 
 
 @dataclass(frozen=True, eq=False)

@@ -18,7 +18,7 @@ import numpy as np
 
 from racesim.car import RSS, Car, CarParams
 from racesim.lidar import Lidar, LidarConfig
-from racesim.messages import Collision, GroundTruth
+from racesim.messages import Collision, GroundTruth, ros_stamp
 from racesim.raycaster import SegmentRaycaster
 from racesim.vesc import VescConfig, VescOdometry
 from racesim.world import COLLISION_CAR, COLLISION_OBSTACLE, COLLISION_WALL, World, box_polygon, footprint_is_free
@@ -176,7 +176,8 @@ class Simulator:
         vx, vy, omega = self.car.base_link_velocity()
         laser_velocity = (vx, vy + omega * self.config.lidar.offset_x, omega)
         circles, edges = self.world.obstacle_geometry() if self.world.obstacles else (None, None)
-        scan = self.lidar.scan(self.time, self.laser_pose(), laser_velocity, circles=circles, extra_segments=edges)
+        stamp = ros_stamp(self.time)
+        scan = self.lidar.scan(stamp, self.laser_pose(), laser_velocity, circles=circles, extra_segments=edges)
         if self.lidar_blocked:
             return type(scan)(**{**scan.__dict__, "ranges": np.full_like(scan.ranges, np.inf)})
         return scan

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from localization.geometry import compose, integrate_twist
-from racesim.messages import Odometry
+from racesim.messages import Odometry, ros_stamp
 
 
 @dataclass(frozen=True)
@@ -111,5 +111,5 @@ class VescOdometry:
             self.pose = compose(self.pose, integrate_twist(speed, 0.0, omega, dt))
         if dropped:
             return None
-        stamp = time + c.stamp_jitter * draws[2]
+        stamp = ros_stamp(time + c.stamp_jitter * draws[2])
         return Odometry(stamp=stamp, vx=speed, vy=0.0, omega=omega, pose=self.pose.copy())

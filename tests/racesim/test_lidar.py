@@ -46,11 +46,17 @@ def test_beam_angles_span_minus_to_plus_135_degrees_symmetrically():
     lidar = make_lidar()
     angles = lidar.angles
     assert angles.shape == (1081,)
-    assert math.degrees(angles[0]) == pytest.approx(-135.0, abs=1e-12)
-    assert math.degrees(angles[-1]) == pytest.approx(135.0, abs=1e-12)
-    assert angles[540] == 0.0
-    np.testing.assert_allclose(angles, -angles[::-1], rtol=0, atol=1e-14)
-    np.testing.assert_allclose(np.diff(angles), math.radians(0.25), rtol=1e-12)
+    # The first angle and the increment are float32 (as in sensor_msgs/LaserScan): each is within a float32
+    # rounding (relative 2^-24) of its exact value, so the last beam is within 1081 of those of +135 degrees.
+    config = lidar.config
+    assert np.float32(config.angle_min) == config.angle_min
+    assert np.float32(config.angle_increment) == config.angle_increment
+    bound = 2.0**-24 * (math.radians(135.0) + 1080 * math.radians(0.25))
+    assert angles[0] == pytest.approx(math.radians(-135.0), abs=2.0**-24 * math.radians(135.0))
+    assert angles[-1] == pytest.approx(math.radians(135.0), abs=bound)
+    assert abs(angles[540]) <= bound
+    np.testing.assert_allclose(angles, -angles[::-1], rtol=0, atol=2 * bound)
+    np.testing.assert_allclose(np.diff(angles), math.radians(0.25), rtol=2.0**-23)
     scan = lidar.scan(1.5, np.zeros(3))
     assert isinstance(scan, LaserScan)
     np.testing.assert_array_equal(scan.angles, angles)  # the message's angles are the lidar's, bit for bit
