@@ -127,11 +127,15 @@ class OccupancyGrid:
 
     @cached_property
     def digest(self):
-        """A content hash of the blocked cells and the placement, for on-disk caches keyed by the map."""
+        """A content hash of the blocked cells and the placement, for on-disk caches keyed by the map.
+
+        The resolution and origin are rounded to 1e-6 (m, rad) first, so that a map that travelled through a ROS
+        message (float32 resolution, yaw through a quaternion) keys the same caches as its YAML file.
+        """
         h = hashlib.sha256()
         h.update(np.packbits(self.blocked).tobytes())
         h.update(np.array([self.height, self.width], dtype=np.int64).tobytes())
-        h.update(np.array([self.resolution, *self.origin], dtype=np.float64).tobytes())
+        h.update(np.round(np.array([self.resolution, *self.origin], dtype=np.float64), 6).tobytes())
         return h.hexdigest()[:16]
 
     def world_to_grid(self, xy):

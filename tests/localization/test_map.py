@@ -524,3 +524,20 @@ def test_map_file_error_survives_pickling():
 def test_is_free_is_false_for_non_finite_points():
     grid = OccupancyGrid(np.zeros((2, 2), bool), np.ones((2, 2), bool), 1.0, [0.0, 0.0, 0.0])
     assert grid.is_free([[0.5, 0.5], [np.nan, 0.5], [np.inf, 0.5]]).tolist() == [True, False, False]
+
+
+def test_digest_survives_a_trip_through_a_ros_message():
+    from localization.geometry import quaternion_to_yaw, yaw_to_quaternion
+
+    occupied = np.zeros((4, 6), dtype=bool)
+    occupied[0] = True
+    grid = OccupancyGrid(occupied, np.ones_like(occupied), 0.0504, [25.9, 48.5, 3.14])
+    travelled = OccupancyGrid(
+        occupied,
+        np.ones_like(occupied),
+        float(np.float32(0.0504)),
+        [25.9, 48.5, quaternion_to_yaw(*yaw_to_quaternion(3.14))],
+    )
+    assert travelled.digest == grid.digest
+    moved = OccupancyGrid(occupied, np.ones_like(occupied), 0.0504, [25.9, 48.6, 3.14])
+    assert moved.digest != grid.digest
