@@ -1,10 +1,11 @@
 """Drive one lap of the project's ``basement_loop`` map with pure pursuit, and plot truth against VESC odometry.
 
-The controller steers on the ground-truth pose along the loop's centreline waypoints (``LOOP_WAYPOINTS_M`` of
-``maps/draw_basement_loop.py``, which drew the map), at 2.5 m/s on the straights, slowing in tight turns so that
-the tyres keep their grip. The simulator runs directly (no gymnasium): 200 Hz physics, the controller at 40 Hz.
-The figure shows the map, the driven path (truth) and the path dead-reckoned from the VESC odometry, which drifts
-away from the truth (speed and steering noise, wheel slip in the turns).
+The controller (:class:`experiments.drivers.pure_pursuit.PurePursuit`) steers on the ground-truth pose along the
+loop's centreline waypoints (``LOOP_WAYPOINTS_M`` of ``maps/draw_basement_loop.py``, which drew the map), at
+2.5 m/s on the straights, slowing before tight turns so that the tyres keep their grip. The simulator runs
+directly (no gymnasium): 200 Hz physics, the controller at 40 Hz. The figure shows the map, the driven path
+(truth) and the path dead-reckoned from the VESC odometry, which drifts away from the truth (speed and steering
+noise, wheel slip in the turns).
 
 Run from the repository root::
 
@@ -16,13 +17,12 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import itertools
-import math
 from pathlib import Path
 
 import numpy as np
 
-from localization.geometry import compose, wrap_angle
+from experiments.drivers.pure_pursuit import PurePursuit, PurePursuitSettings
+from localization.geometry import compose
 from localization.map import load_map
 from racesim.messages import Collision, Odometry
 from racesim.render import UNKNOWN_RGB, map_raster
@@ -33,7 +33,6 @@ ROOT = Path(__file__).resolve().parent.parent
 MAP_NAME = "basement_loop"
 CONTROL_HZ = 40.0
 LOOKAHEAD_M = 1.2
-PATH_SPACING_M = 0.05
 MAX_LATERAL_ACCELERATION = 4.0  # m/s^2, well inside the tyres' mu g = 6.9 m/s^2
 MAX_LAP_TIME_S = 240.0
 
@@ -47,81 +46,29 @@ def load_loop_waypoints():
     return np.array(module.LOOP_WAYPOINTS_M, dtype=float)
 
 
-def densify_loop(waypoints, spacing_m=PATH_SPACING_M):
-    """Points ``(K, 2)`` every ``spacing_m`` along the closed polyline through ``waypoints``, starting at the first."""
-    corners = np.vstack([waypoints, waypoints[:1]])
-    points = []
-    for a, b in itertools.pairwise(corners):
-        count = max(1, round(np.hypot(*(b - a)) / spacing_m))
-        t = np.arange(count)[:, None] / count
-        points.append(a + t * (b - a))
-    return np.vstack(points)
-
-
-class PurePursuit:
-    """Pure pursuit along a closed path for a car whose pose is its rear axle (base_link).
-
-    Parameters
-    ----------
-    path : ndarray, shape (K, 2)
-        Closed path, points evenly spaced, in driving order.
-    wheelbase, max_steering : float
-        m, rad.
-    lookahead_m : float
-        Distance from the rear axle to the goal point on the path.
-    """
-
-    def __init__(self, path, wheelbase, max_steering, lookahead_m=LOOKAHEAD_M):
-        self.path = path
-        self.wheelbase = wheelbase
-        self.max_steering = max_steering
-        self.lookahead_m = lookahead_m
-        self.spacing_m = float(np.mean(np.hypot(*np.diff(path, axis=0).T)))
-        self.index = 0  # nearest path point, searched only a little ahead so the car never skips part of the loop
-        self.laps = 0
-
-    @property
-    def progress_m(self):
-        """Distance driven along the path since the start, m."""
-        return (self.laps * len(self.path) + self.index) * self.spacing_m
-
-    def steering(self, pose):
-        """Steering angle (rad) towards the goal point for base_link ``pose``; advances the nearest-point index."""
-        n = len(self.path)
-        window = (self.index + np.arange(round(3.0 / self.spacing_m))) % n
-        nearest = window[np.argmin(np.sum((self.path[window] - pose[:2]) ** 2, axis=1))]
-        if nearest < self.index:
-            self.laps += 1
-        self.index = int(nearest)
-        ahead = (self.index + np.arange(round(3 * self.lookahead_m / self.spacing_m))) % n
-        distances = np.hypot(*(self.path[ahead] - pose[:2]).T)
-        goal = self.path[ahead[np.argmax(distances >= self.lookahead_m)]]
-        alpha = wrap_angle(math.atan2(goal[1] - pose[1], goal[0] - pose[0]) - pose[2])
-        steering = math.atan2(2.0 * self.wheelbase * math.sin(alpha), self.lookahead_m)
-        return min(max(steering, -self.max_steering), self.max_steering)
-
-
 def drive_lap(speed=2.5, seed=0):
     """Drive one lap; returns a dict of the truth and odometry paths, lap time, collisions, and the grid."""
     grid = load_map(MAP_NAME)
     start = np.zeros(3)
     sim = Simulator(grid, seed=seed, start_pose=start)
     car = sim.config.car
-    path = densify_loop(load_loop_waypoints())
-    controller = PurePursuit(path, car.wheelbase, car.max_steering)
-    lap_length = len(path) * controller.spacing_m
+    waypoints = load_loop_waypoints()
+    settings = PurePursuitSettings(
+        waypoints=tuple(map(tuple, waypoints)),
+        speed=speed,
+        lookahead=LOOKAHEAD_M,
+        max_lateral_acceleration=MAX_LATERAL_ACCELERATION,
+        loop=True,
+    )
+    controller = PurePursuit(settings, car)
     truth, odometry, collisions = [start.copy()], [start.copy()], []
     lap_time = None
     while sim.time < MAX_LAP_TIME_S:
-        pose = sim.ground_truth().pose
-        steering = controller.steering(pose)
-        if controller.progress_m >= lap_length:
+        speed_command, steering = controller.command(sim.time, sim.ground_truth().pose, None)
+        if controller.progress_m >= controller.length_m:
             lap_time = sim.time
             break
-        # Slow down in turns: v^2 * curvature <= MAX_LATERAL_ACCELERATION, curvature = tan(steering) / L.
-        curvature = abs(math.tan(steering)) / car.wheelbase
-        turn_speed = math.sqrt(MAX_LATERAL_ACCELERATION / curvature) if curvature > 0 else math.inf
-        sim.command(speed=min(speed, turn_speed), steering=steering)
+        sim.command(speed=speed_command, steering=steering)
         for event in sim.advance(1.0 / CONTROL_HZ):
             if isinstance(event, Odometry):
                 odometry.append(compose(start, event.pose))  # odom frame = the start pose in the map
@@ -133,9 +80,9 @@ def drive_lap(speed=2.5, seed=0):
         "truth": np.array(truth),
         "odometry": np.array(odometry),
         "lap_time": lap_time,
-        "lap_length": lap_length,
+        "lap_length": controller.length_m,
         "collisions": collisions,
-        "waypoints": load_loop_waypoints(),
+        "waypoints": waypoints,
         "clearance": wall_clearance(grid, np.array(truth), car),
     }
 

@@ -1,0 +1,7 @@
+"""``python -m experiments``: the ``racelab`` command."""
+
+import sys
+
+from experiments.cli import main
+
+sys.exit(main())

@@ -1,0 +1,132 @@
+"""The closed loop on the project's own map: determinism, accuracy, and each disturbance's effect."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from experiments.runner import EpisodeListener, run_episode
+from experiments.scenario import load_scenario
+from experiments.timeseries import TIMESERIES_COLUMNS
+
+
+@pytest.fixture(scope="module")
+def short_run(four_second_scenario):
+    scenario = load_scenario(four_second_scenario)
+    return scenario, run_episode(scenario, seed=3)
+
+
+def test_same_seed_same_run_bit_for_bit(short_run):
+    scenario, first = short_run
+    second = run_episode(scenario, seed=3)
+    for name in TIMESERIES_COLUMNS:
+        np.testing.assert_array_equal(first.timeseries[name], second.timeseries[name], err_msg=name)
+    np.testing.assert_array_equal(first.particles, second.particles)
+    other = run_episode(scenario, seed=4)
+    assert not np.array_equal(first.timeseries["est_x"], other.timeseries["est_x"])
+
+
+def test_one_row_per_scan_and_snapshots_at_their_rate(short_run):
+    _, record = short_run
+    t = record.timeseries["t"]
+    assert len(t) == 160  # 4 s of a 40 Hz lidar
+    np.testing.assert_allclose(np.diff(t), 0.025, atol=1e-9)
+    # 5 Hz snapshots of all 100 particles: at the first scan, then at the first scan at or after each 0.2 s.
+    assert record.particles.shape == (21, 100, 3)
+    np.testing.assert_allclose(record.particle_times, [0.025, *(0.2 * np.arange(1, 21))], atol=1e-9)
+    assert record.sim_s == pytest.approx(4.0)
+
+
+def test_the_filter_tracks_the_car(short_run):
+    _, record = short_run
+    ts = record.timeseries
+    assert ts["true_x"][-1] > 4.0  # it drove
+    error = ts["error_xy_m"]
+    recomputed = np.hypot(ts["est_x"] - ts["true_x"], ts["est_y"] - ts["true_y"])
+    np.testing.assert_allclose(error, recomputed)
+    assert math.sqrt(np.mean(error**2)) < 0.08
+    assert np.all(ts["error_theta_deg"] < 3.0)
+    assert np.all(np.isfinite(np.column_stack([ts[c] for c in TIMESERIES_COLUMNS])))
+
+
+def test_odometry_pose_is_dead_reckoned_from_the_start(short_run):
+    _, record = short_run
+    ts = record.timeseries
+    drift = np.hypot(ts["odom_x"] - ts["true_x"], ts["odom_y"] - ts["true_y"])
+    assert drift[0] < 0.01
+    assert 0.0 < drift[-1] < 0.5
+
+
+def test_kidnapping_moves_the_truth_but_not_the_odometry(write_scenario):
+    extra = """
+        [[disturbances]]
+        kind = "kidnap"
+        at_s = 1.0
+        to = { x = 15.0, y = 0.0, theta_deg = 0.0 }
+    """
+    record = run_episode(load_scenario(write_scenario(duration=1.5, extra=extra)), seed=0)
+    ts = record.timeseries
+    after = ts["t"] > 1.0
+    assert ts["true_x"][after][0] == pytest.approx(15.0, abs=0.1)
+    assert np.all(ts["odom_x"][after] < 4.0)
+    assert ts["error_xy_m"][after][0] > 10.0
+    assert record.disturbances == [{"kind": "kidnap", "start_s": 1.0, "end_s": 1.0}]
+
+
+def test_steering_on_the_estimate_follows_the_path(write_scenario):
+    path = write_scenario(duration=3.0)
+    path.write_text(path.read_text().replace('kind = "pure_pursuit"', 'kind = "pure_pursuit"\nsteer_on = "estimate"'))
+    record = run_episode(load_scenario(path), seed=0)
+    assert np.all(np.abs(record.timeseries["true_y"]) < 0.2)
+    assert record.timeseries["true_x"][-1] > 3.0
+
+
+class _ScanRecorder(EpisodeListener):
+    """Keeps the ranges of every scan the filter is given."""
+
+    def __init__(self):
+        self.scans = []
+
+    def scan(self, message, estimate, covariance, truth):
+        self.scans.append(np.array(message.ranges))
+
+
+def test_lidar_dropout_occlusion_and_obstacle_reach_the_scan(write_scenario):
+    extra = """
+        [[disturbances]]
+        kind = "lidar_dropout"
+        at_s = 0.5
+        duration_s = 0.25
+
+        [[disturbances]]
+        kind = "occlusion"
+        at_s = 1.0
+        duration_s = 0.25
+        from_deg = -10.0
+        to_deg = 10.0
+        range_m = 0.3
+
+        [[disturbances]]
+        kind = "obstacle"
+        at_s = 1.5
+        pose = { x = 5.0, y = 0.0 }
+        radius_m = 0.25
+    """
+    scenario = load_scenario(write_scenario(duration=2.0, extra=extra))
+    recorder = _ScanRecorder()
+    record = run_episode(scenario, seed=0, listener=recorder)
+    scans, t = recorder.scans, record.timeseries["t"]
+    angles = np.linspace(-math.radians(135), math.radians(135), 1081)
+    for i, stamp in enumerate(t):
+        ranges = scans[i]
+        if 0.5 < stamp <= 0.75:
+            assert np.all(np.isinf(ranges))
+        elif 1.0 < stamp <= 1.25:
+            front = np.abs(angles) <= math.radians(10.0) - 1e-9
+            np.testing.assert_allclose(ranges[front], 0.3)
+        elif stamp > 1.6:
+            centre = ranges[540]
+            car_x = record.timeseries["true_x"][i] + 0.275
+            assert centre == pytest.approx(5.0 - 0.25 - car_x, abs=0.06)  # the obstacle, not the far wall

@@ -1,0 +1,184 @@
+"""Scenario files: strict reading, errors that name the file and the key, and the resolved table's round trip."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+
+from experiments.disturbances import Kidnap, ObstacleAppears, SpeedChange, SteeringChange
+from experiments.drivers import PurePursuitSettings, ScriptedSettings, WallFollowerSettings
+from experiments.scenario import load_scenario, scenario_from_table
+from experiments.tables import ScenarioError, tomllib
+from localization.config import FilterConfig
+from localization.map import MapNotFoundError, find_map
+from racesim.car import F1TENTH, RSS
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def _stata_available():
+    try:
+        find_map("stata_basement")
+        return True
+    except MapNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_scenario_reads_and_round_trips(path):
+    if "stata" in path.stem and not _stata_available():
+        pytest.skip("the Stata basement map is not on the map search path")
+    scenario = load_scenario(path)
+    assert scenario.name == path.stem
+    again = scenario_from_table(scenario.table, "resolved", path.parent, path.stem)
+    assert again == scenario
+    assert scenario_from_table(read_toml_text(scenario.resolved_toml()), "text", path.parent, path.stem) == scenario
+
+
+def read_toml_text(text):
+    return tomllib.loads(text)
+
+
+def test_defaults_are_the_lab_filter_and_the_rss_car(write_scenario):
+    scenario = load_scenario(write_scenario())
+    assert scenario.sim.car == RSS
+    assert scenario.filter == dataclasses.replace(
+        FilterConfig(),
+        num_particles=100,
+        num_beams_per_particle=60,
+        lidar_offset_x=0.275,
+        motion_noise=(0.2, 0.2, 0.5),
+        motion_noise_floor=(0.004, 0.004, 0.004),
+    )
+    assert scenario.map_path == find_map("basement_loop")
+    assert scenario.driver.steer_on == "truth"
+    assert scenario.driver.control_hz == 40.0
+    assert scenario.initial_estimate.std == pytest.approx((0.1, 0.1, 0.1), abs=1e-15)
+
+
+def test_degrees_become_radians_exactly(write_scenario):
+    path = write_scenario()
+    text = path.read_text().replace("theta_deg = 0.0", "theta_deg = 90.0", 1)
+    path.write_text(text)
+    assert load_scenario(path).start_pose == (0.0, 0.0, math.pi / 2)
+
+
+def test_car_preset_and_field_override(write_scenario):
+    scenario = load_scenario(write_scenario(extra='[car]\npreset = "f1tenth"\nfriction = 0.9\n'))
+    assert scenario.sim.car == dataclasses.replace(F1TENTH, friction=0.9)
+    assert scenario.table["car"]["preset"] == "f1tenth"
+    assert scenario.table["car"]["wheelbase"] == F1TENTH.wheelbase
+
+
+@pytest.mark.parametrize(
+    ("extra", "fragment"),
+    [
+        ("colour = 3\n", "unknown key(s) ['colour'] in driver"),
+        ("[sim]\nphysics = 500.0\n", "unknown key(s) ['physics'] in sim; known keys are ['physics_hz']"),
+        ("[lidar]\nnum_beam = 5\n", "unknown key(s) ['num_beam'] in lidar"),
+        ('[lidar]\nnum_beams = "many"\n', "lidar.num_beams: expected an integer, got 'many'"),
+        ("[vesc]\nrate_hz = -1.0\n", "vesc rate_hz: expected a positive rate"),
+        ('[[disturbances]]\nkind = "teleport"\nat_s = 1.0\n', "disturbances[0].kind: expected one of"),
+        ('[[disturbances]]\nkind = "accelerate"\nat_s = 1.0\n', "disturbances[0].speed_mps: required key"),
+        ('[[disturbances]]\nkind = "brake"\nat_s = 9.0\n', "starts after the run ends"),
+        ("[recording]\nparticle_snapshot_count = 0\n", "recording.particle_snapshot_count: expected an integer >= 1"),
+    ],
+)
+def test_bad_files_name_the_file_and_the_key(write_scenario, extra, fragment):
+    path = write_scenario(extra=extra)
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    assert str(path) in str(error.value)
+    assert fragment in str(error.value)
+
+
+def test_filter_choice_errors_are_explained(write_scenario):
+    path = write_scenario()
+    path.write_text(path.read_text().replace("num_particles = 100", 'num_particles = 100\nresampler = "lucky"'))
+    with pytest.raises(ScenarioError, match=r"resampler: expected one of \['systematic', 'stratified'"):
+        load_scenario(path)
+
+
+def test_missing_required_keys_and_bad_map(tmp_path):
+    path = tmp_path / "empty.toml"
+    path.write_text('map = "basement_loop"\n')
+    with pytest.raises(ScenarioError, match=r"empty.toml: duration_s: required key is missing"):
+        load_scenario(path)
+    path.write_text('map = "no_such_map"\nduration_s = 1.0\n')
+    with pytest.raises(ScenarioError, match=r"map: no map named 'no_such_map'"):
+        load_scenario(path)
+    path.write_text("duration_s = [1.0\n")
+    with pytest.raises(ScenarioError, match=r"empty.toml: not valid TOML"):
+        load_scenario(path)
+    with pytest.raises(ScenarioError, match="no such file"):
+        load_scenario(tmp_path / "absent.toml")
+
+
+def test_map_override_replaces_the_scenarios_map(write_scenario):
+    path = write_scenario()
+    yaml = find_map("basement_loop")
+    assert load_scenario(path, map_override=str(yaml)).map_path == yaml
+
+
+def test_disturbances_and_drivers_are_built_in_time_order(write_scenario):
+    extra = """
+        [[disturbances]]
+        kind = "kidnap"
+        at_s = 2.0
+        to = { x = 10.0, y = 0.0, theta_deg = 180.0 }
+
+        [[disturbances]]
+        kind = "swerve"
+        at_s = 1.0
+        steering_deg = 10.0
+
+        [[disturbances]]
+        kind = "accelerate"
+        at_s = 0.5
+        speed_mps = 5.0
+
+        [[disturbances]]
+        kind = "obstacle"
+        at_s = 1.5
+        pose = { x = 5.0, y = 1.0 }
+        radius_m = 0.3
+    """
+    scenario = load_scenario(write_scenario(extra=extra))
+    kinds = [type(d) for d in scenario.disturbances]
+    assert kinds == [SpeedChange, SteeringChange, ObstacleAppears, Kidnap]
+    assert scenario.disturbances[1].steering == pytest.approx(math.radians(10.0))
+    assert scenario.disturbances[1].duration == 1.0  # the swerve's default
+    assert scenario.disturbances[2].obstacle.radius == 0.3
+    assert scenario.disturbances[2].duration == math.inf
+    assert scenario.disturbances[3].to == (10.0, 0.0, math.pi)
+    assert isinstance(scenario.driver.settings, PurePursuitSettings)
+
+
+def test_the_other_drivers_read(tmp_path):
+    base = {"map": "basement_loop", "duration_s": 1.0, "start": {"x": 0.0, "y": 0.0}}
+    follower = scenario_from_table({**base, "driver": {"kind": "wall_follower", "side": "left"}})
+    assert isinstance(follower.driver.settings, WallFollowerSettings)
+    assert follower.driver.settings.window == pytest.approx((math.radians(20.0), math.radians(110.0)))
+    commands = [{"at_s": 0.0, "speed_mps": 1.0}, {"at_s": 0.5, "speed_mps": 2.0, "steering_deg": -5.0}]
+    scripted = scenario_from_table({**base, "driver": {"kind": "scripted", "commands": commands}})
+    assert scripted.driver.settings == ScriptedSettings(((0.0, 1.0, 0.0), (0.5, 2.0, math.radians(-5.0))))
+    with pytest.raises(ScenarioError, match="commands in increasing at_s"):
+        scenario_from_table({**base, "driver": {"kind": "scripted", "commands": commands[::-1]}})
+
+
+def test_a_path_file_replaces_waypoints(tmp_path):
+    (tmp_path / "path.csv").write_text("x,y\n0.0,0.0\n# the far end\n20.0,0.0\n")
+    table = {
+        "map": "basement_loop",
+        "duration_s": 1.0,
+        "start": {"x": 0.0, "y": 0.0},
+        "driver": {"kind": "pure_pursuit", "path": "path.csv"},
+    }
+    scenario = scenario_from_table(table, "t.toml", tmp_path)
+    assert scenario.driver.settings.waypoints == ((0.0, 0.0), (20.0, 0.0))
+    (tmp_path / "path.csv").write_text("0,0\n1,x\n")
+    with pytest.raises(ScenarioError, match=r"path.csv: line 2: expected two numbers"):
+        scenario_from_table(table, "t.toml", tmp_path)

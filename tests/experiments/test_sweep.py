@@ -1,0 +1,107 @@
+"""Sweeps: grid expansion, local workers, a real Dask cluster, resuming, and failures recorded."""
+
+from __future__ import annotations
+
+import csv
+import json
+import textwrap
+
+import pytest
+
+from experiments.sweep import apply_dotted, load_sweep, run_sweep
+from experiments.tables import ScenarioError
+
+
+@pytest.fixture
+def sweep_file(tmp_path, write_scenario):
+    write_scenario(name="base", duration=1.0)
+
+    def write(grid, seeds="[0, 1]", extra=""):
+        path = tmp_path / "tiny.toml"
+        path.write_text(textwrap.dedent(f'base = "base.toml"\nseeds = {seeds}\n{extra}\n[grid]\n{grid}\n'))
+        return path
+
+    return write
+
+
+def test_grid_times_seeds_with_values_applied(sweep_file):
+    sweep = load_sweep(sweep_file('"filter.motion_noise.0" = [0.1, 0.3]\n"driver.speed_mps" = [1.0, 2.0, 3.0]'))
+    assert sweep.name == "tiny"
+    assert sweep.keys == ("filter.motion_noise.0", "driver.speed_mps")
+    assert len(sweep.runs) == 2 * 3 * 2
+    first = sweep.runs[0]
+    assert first.name == "filter.motion_noise.0=0.1__driver.speed_mps=1.0__seed=0"
+    assert first.table["filter"]["motion_noise"] == [0.1, 0.2, 0.5]
+    assert sweep.runs[-1].table["driver"]["speed_mps"] == 3.0
+    assert sweep.runs[-1].seed == 1
+    assert len({r.name for r in sweep.runs}) == len(sweep.runs)
+
+
+def test_set_and_seed_count(sweep_file):
+    sweep = load_sweep(sweep_file('"seed" = [5]', seeds="3", extra='[set]\n"duration_s" = 0.5\n'))
+    assert [r.seed for r in sweep.runs] == [0, 1, 2]
+    assert all(r.table["duration_s"] == 0.5 for r in sweep.runs)
+
+
+@pytest.mark.parametrize(
+    ("grid", "message"),
+    [
+        ('"filter.motion_noise.7" = [0.1]', r"filter.motion_noise.7: '7' is not an index of a list of 3 items"),
+        ('"filter.num_particles" = []', r"grid.filter.num_particles: expected a non-empty list"),
+        ('"filter.num_particles" = [-3]', r"num_particles: expected a positive integer"),
+        ('"filter.colour" = [1]', r"unknown key\(s\) \['colour'\] in filter"),
+    ],
+)
+def test_bad_grids_fail_before_anything_runs(sweep_file, grid, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_sweep(sweep_file(grid))
+
+
+def test_apply_dotted_into_a_value_is_an_error():
+    with pytest.raises(ScenarioError, match="duration_s is a value"):
+        apply_dotted({"duration_s": 1.0}, "duration_s.x", 2.0, "s.toml")
+
+
+def _rows(path):
+    with open(path) as stream:
+        return list(csv.DictReader(stream))
+
+
+def test_local_sweep_writes_each_run_resumes_and_records_failures(sweep_file, tmp_path):
+    # The second start pose puts the car in a wall: that run fails inside its worker; the sweep goes on.
+    sweep = load_sweep(sweep_file('"start.y" = [0.0, 5.0]', seeds="[0]"))
+    out = tmp_path / "out"
+    seen = []
+    rows = run_sweep(sweep, out, workers=2, progress=lambda done, total, name, status: seen.append((done, status)))
+    assert seen[0] == (0, None)
+    assert sorted(s for _, s in seen[1:]) == ["done", "failed"]
+    assert [row["status"] for row in rows] == ["done", "failed"]
+    failed = json.loads((out / "runs" / sweep.runs[1].name / "failed.json").read_text())
+    assert "puts the car inside a wall" in failed["traceback"]
+    summary = _rows(out / "summary.csv")
+    assert [r["start.y"] for r in summary] == ["0.0", "5.0"]
+    assert float(summary[0]["rmse_xy_m"]) > 0.0 and summary[1]["rmse_xy_m"] == ""
+    finished = out / "runs" / sweep.runs[0].name / "metrics.json"
+    stamp = finished.stat().st_mtime_ns
+    # Again: the finished run is skipped, the failed one is tried again (and fails again).
+    seen.clear()
+    run_sweep(sweep, out, workers=1, progress=lambda done, total, name, status: seen.append((done, name, status)))
+    assert seen == [(1, None, None), (2, sweep.runs[1].name, "failed")]
+    assert finished.stat().st_mtime_ns == stamp
+    assert not list((out / "runs").glob(".*"))  # no temporary folders left behind
+
+
+def test_sweep_on_a_real_dask_cluster(sweep_file, tmp_path):
+    from distributed import LocalCluster
+
+    sweep = load_sweep(sweep_file('"driver.speed_mps" = [1.0, 2.0]', seeds="[0]"))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        rows = run_sweep(sweep, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    assert [row["status"] for row in rows] == ["done", "done"]
+    assert rows[1]["realtime_factor"] > 0
+    # The faster setting drove further in the same second.
+    distances = []
+    for spec in sweep.runs:
+        lines = (tmp_path / "dask" / "runs" / spec.name / "timeseries.csv").read_text().splitlines()
+        distances.append(float(lines[-1].split(",")[1]))
+    assert distances[1] > distances[0]
