@@ -1,10 +1,10 @@
 """Set up the project's virtual environment and run its main job or its test suite.
 
-    python3 tasks.py run     # set up .venv, run the default job on the project's own map
+    python3 tasks.py run     # set up .venv, run the default experiment on the project's own map, draw its figures
     python3 tasks.py test    # set up .venv, lint with ruff, run the whole pytest suite
 
 The environment is created at ``.venv`` with the interpreter that runs this script (Python 3.10 or newer) and
-reinstalled only when ``pyproject.toml`` changes. Extra arguments after the command go to the job or to pytest.
+reinstalled only when ``pyproject.toml`` or ``requirements/ros.txt`` changes. Extra arguments after the command go to the job or to pytest.
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PYTHON = BIN / "python"
-INSTALL_INPUTS = [ROOT / "pyproject.toml"]
+ROS_REQUIREMENTS = ROOT / "requirements" / "ros.txt"
+INSTALL_INPUTS = [ROOT / "pyproject.toml", ROS_REQUIREMENTS]
 STAMP = VENV / ".installed"
 
 
@@ -33,7 +34,11 @@ def run(*command):
 
 
 def setup():
-    """Create ``.venv`` and install the project with its development extras, unless already up to date."""
+    """Create ``.venv`` and install the project with its development extras and ROS 2, unless already up to date.
+
+    ROS 2 (rclpy and the message packages, as PyPI wheels) comes from ``requirements/ros.txt``, for the ROS node's
+    tests; it is not a dependency of the package, since on the car rclpy comes from the ROS install.
+    """
     if sys.version_info < (3, 10):  # noqa: UP036 (this script may be started by an older Python)
         sys.exit(f"Python 3.10 or newer is needed; this is {sys.version.split()[0]}")
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in INSTALL_INPUTS)).hexdigest()
@@ -44,11 +49,13 @@ def setup():
         venv.create(VENV, with_pip=True)
     run(PYTHON, "-m", "pip", "install", "--quiet", "--upgrade", "pip")
     run(PYTHON, "-m", "pip", "install", "--quiet", "-e", ".[dev]")
+    run(PYTHON, "-m", "pip", "install", "--quiet", "-r", ROS_REQUIREMENTS)
     STAMP.write_text(digest)
 
 
 def main_job(extra):
-    run(PYTHON, "-m", "localization.bench", "--map", "basement_loop", *extra)
+    """The default experiment on the project's own map, with its figures; extra arguments go to ``racelab run``."""
+    run(PYTHON, "-m", "experiments", "run", "scenarios/default.toml", "--figures", *extra)
 
 
 def test_suite(extra):

@@ -15,11 +15,14 @@ FORBIDDEN_FOR_LOCALIZATION = {"racesim", "experiments", "pymunk", "gymnasium", "
 ALLOWED_LOCALIZATION_IN_RACESIM = {"localization", "localization.map", "localization.geometry"}
 
 
-def submodules(package):
-    """Every importable module of a top-level package of the project, ROS adapter excluded."""
+def submodules(package, exclude=()):
+    """Every importable module of a top-level package of the project, but those under ``exclude`` prefixes.
+
+    ``__main__`` modules are programs, not libraries: importing one runs it.
+    """
     names = [package]
-    for info in pkgutil.walk_packages([str(ROOT / package)], prefix=f"{package}."):
-        if not info.name.startswith("localization.ros"):
+    for info in pkgutil.walk_packages([str(ROOT.joinpath(*package.split(".")))], prefix=f"{package}."):
+        if not info.name.endswith(".__main__") and not info.name.startswith(tuple(exclude)):
             names.append(info.name)
     return names
 
@@ -34,7 +37,7 @@ def top_levels(modules):
     return {name.split(".")[0] for name in modules}
 
 
-@pytest.mark.parametrize("module", submodules("localization"))
+@pytest.mark.parametrize("module", submodules("localization", exclude=("localization.ros",)))
 def test_localization_stays_deployable(module):
     loaded = modules_loaded_by(module)
     assert not (top_levels(loaded) & FORBIDDEN_FOR_LOCALIZATION)
@@ -48,10 +51,20 @@ def test_racesim_uses_only_the_shared_value_types(module):
     assert not (top_levels(loaded) & {"experiments", "rclpy", "matplotlib"})
 
 
-@pytest.mark.parametrize("module", submodules("experiments"))
+@pytest.mark.parametrize(
+    "module", submodules("experiments", exclude=("experiments.figures.", "experiments.ros_bridge"))
+)
 def test_experiments_import_matplotlib_lazily_and_never_rclpy(module):
+    """Only the figure modules load matplotlib (and the figures package itself only when drawing); only the ROS
+    bridge loads rclpy."""
     loaded = modules_loaded_by(module)
     assert not (top_levels(loaded) & {"rclpy", "matplotlib"})
+
+
+@pytest.mark.parametrize("module", submodules("localization.ros"))
+def test_the_ros_adapter_uses_no_simulator_or_experiment_code(module):
+    loaded = modules_loaded_by(module)
+    assert not (top_levels(loaded) & {"racesim", "experiments", "pymunk", "gymnasium", "matplotlib"})
 
 
 def test_the_rule_checker_sees_a_violation():

@@ -1,0 +1,18 @@
+# particle_filter on the car (the RSS lab's layout): the Hokuyo on /scan, the VESC's odometry on /vesc/odom, and
+# the estimate broadcast as map -> base_link. If the VESC driver also broadcasts odom -> base_link, set
+# publish_tf: odom instead (map -> odom, the nav2 convention). Every parameter is listed in README.md.
+particle_filter:
+  ros__parameters:
+    scan_topic: /scan
+    odom_topic: /vesc/odom
+    map_topic: /map
+    particle_filter_frame: base_link
+    publish_tf: particle_filter_frame
+    num_particles: 200
+    num_beams_per_particle: 100
+    scan_field_of_view: 4.71
+    scan_theta_discretization: 500
+    lidar_scale_to_map_scale: 1.0
+    lidar_offset_x: 0.275
+    deterministic: false
+    range_method: lookup

@@ -1,0 +1,1 @@
+../../../localization/ros/params/sim.yaml
