@@ -4,7 +4,8 @@
     python3 tasks.py test    # set up .venv, lint with ruff, run the whole pytest suite
 
 The environment is created at ``.venv`` with the interpreter that runs this script (Python 3.10 or newer) and
-reinstalled only when ``pyproject.toml`` or ``requirements/ros.txt`` changes. Extra arguments after the command go to the job or to pytest.
+reinstalled only when ``pyproject.toml`` or ``requirements/ros.txt`` changes. Extra arguments after the command
+go to the job or to pytest.
 """
 
 from __future__ import annotations

@@ -230,6 +230,14 @@ class Lidar:
         self.beam_times = config.time_increment * index
         self.beam_times.setflags(write=False)
         self._cast_range = config.range_max + _NOISE_RANGE_SIGMAS * config.sigma_hit
+        # The LaserScan fields after the stamp and before the ranges, computed once (they are properties).
+        self._scan_fields = (
+            config.angle_min,
+            config.angle_increment,
+            config.time_increment,
+            config.range_min,
+            config.range_max,
+        )
 
     def laser_pose(self, base_pose):
         """World pose ``(3,)`` or ``(N, 3)`` of the laser frame for base_link pose(s) ``base_pose``."""
@@ -250,10 +258,10 @@ class Lidar:
         ``range_max``, so a value can exceed ``range_max`` by that much.
         """
         laser_pose = np.asarray(laser_pose, dtype=np.float64)
-        if laser_pose.shape != (3,) or not np.all(np.isfinite(laser_pose)):
+        if laser_pose.shape != (3,) or not all(map(math.isfinite, laser_pose.tolist())):
             raise ValueError(f"laser_pose must be three finite numbers [x, y, theta], got {laser_pose!r}")
         if not (self.config.motion_skew and velocity is not None):
-            return self.raycaster.scan(laser_pose, self.angles, self._cast_range, circles, extra_segments)
+            return self.raycaster.sweep(laser_pose, self.angles, self._cast_range, circles, extra_segments)
         velocity = np.asarray(velocity, dtype=np.float64)
         if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
             raise ValueError(f"velocity must be three finite numbers [vx, vy, omega], got {velocity!r}")
@@ -298,12 +306,4 @@ class Lidar:
             cfg.p_dropout,
             cfg.p_random,
         )
-        return LaserScan(
-            stamp=float(stamp),
-            angle_min=cfg.angle_min,
-            angle_increment=cfg.angle_increment,
-            time_increment=cfg.time_increment,
-            range_min=cfg.range_min,
-            range_max=cfg.range_max,
-            ranges=ranges,
-        )
+        return LaserScan(float(stamp), *self._scan_fields, ranges)

@@ -237,6 +237,96 @@ def _cast_poses(
                 out[p, b] = t
 
 
+@numba.njit(cache=True, inline="always")
+def _fan_index_range(a, b, span, count):
+    """Indices ``[first, last]`` of the beams at ``k * step`` whose angles may fall in ``[a, b]`` (one beam of slack
+    on each side, so that rounding never drops a beam the exact test would hit); ``span = step``."""
+    first = max(math.ceil(a / span) - 1, 0)
+    last = min(math.floor(b / span) + 1, count - 1)
+    return first, last
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sweep(
+    px,
+    py,
+    cos_t,
+    sin_t,
+    angle_min,
+    step,
+    cos_beam,
+    sin_beam,
+    max_range,
+    x0,
+    y0,
+    cell,
+    nx,
+    ny,
+    cell_start,
+    cell_segments,
+    segments,
+    circles,
+    extra,
+    out,
+):
+    """One sweep of evenly spaced beams from one origin: each segment within range is tested only against the
+    beams of the angular interval it subtends (see :meth:`SegmentRaycaster.sweep`)."""
+    n = cos_beam.shape[0]
+    two_pi = 2.0 * math.pi
+    # Beam directions in the world, and beam 0's, from the angle-sum formulas as in _cast_poses.
+    beam_c = np.empty(n)
+    beam_s = np.empty(n)
+    for b in range(n):
+        beam_c[b] = cos_t * cos_beam[b] - sin_t * sin_beam[b]
+        beam_s[b] = sin_t * cos_beam[b] + cos_t * sin_beam[b]
+        out[b] = math.inf
+    c0 = math.cos(angle_min) * cos_t - math.sin(angle_min) * sin_t
+    s0 = math.cos(angle_min) * sin_t + math.sin(angle_min) * cos_t
+    # Every segment that comes within max_range of the origin is listed in a cell of this box.
+    i_lo = max(math.floor((px - max_range - x0) / cell), 0)
+    i_hi = min(math.floor((px + max_range - x0) / cell), nx - 1)
+    j_lo = max(math.floor((py - max_range - y0) / cell), 0)
+    j_hi = min(math.floor((py + max_range - y0) / cell), ny - 1)
+    seen = np.zeros(segments.shape[0], dtype=np.bool_)
+    for j in range(j_lo, j_hi + 1):
+        for i in range(i_lo, i_hi + 1):
+            cid = j * nx + i
+            for k in range(cell_start[cid], cell_start[cid + 1]):
+                m = cell_segments[k]
+                if seen[m]:
+                    continue
+                seen[m] = True
+                ax, ay = segments[m, 0] - px, segments[m, 1] - py
+                ex, ey = segments[m, 2] - segments[m, 0], segments[m, 3] - segments[m, 1]
+                # Distance from the origin to the segment: farther than max_range, nothing of it is seen.
+                u = min(max(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+                cx, cy = ax + u * ex, ay + u * ey
+                if cx * cx + cy * cy > max_range * max_range:
+                    continue
+                # Angles of the two ends from beam 0, in [0, 2 pi); the segment subtends the shorter arc between.
+                bx, by = ax + ex, ay + ey
+                alpha = math.atan2(c0 * ay - s0 * ax, c0 * ax + s0 * ay)
+                beta = math.atan2(c0 * by - s0 * bx, c0 * bx + s0 * by)
+                alpha = alpha + two_pi if alpha < 0.0 else alpha
+                beta = beta + two_pi if beta < 0.0 else beta
+                lo, hi = min(alpha, beta), max(alpha, beta)
+                if cx * cx + cy * cy <= (LINE_TOLERANCE * 10.0) ** 2 or abs((hi - lo) - math.pi) < 1e-6:
+                    ranges = ((0, n - 1), (0, -1))  # the origin is on (or in line with) it: test every beam
+                elif hi - lo < math.pi:
+                    ranges = (_fan_index_range(lo, hi, step, n), (0, -1))
+                else:  # the arc wraps through beam 0's direction
+                    ranges = (_fan_index_range(hi, two_pi + step, step, n), _fan_index_range(-step, lo, step, n))
+                for first, last in ranges:
+                    for b in range(first, last + 1):
+                        out[b] = _nearer_segment_hit(0.0, 0.0, beam_c[b], beam_s[b], ax, ay, ex, ey, out[b])
+    obstacles = circles.shape[0] or extra.shape[0]
+    for b in range(n):
+        t = out[b]
+        if obstacles:
+            t = min(t, _hit_obstacles(px, py, beam_c[b], beam_s[b], circles, extra))
+        out[b] = t if t <= max_range else math.inf
+
+
 @numba.njit(cache=True)
 def _crosses_box(ax, ay, bx, by, lo_x, lo_y, hi_x, hi_y):
     """Whether segment ``a b`` meets the box, given that their bounding boxes overlap (separating axis test)."""
@@ -301,6 +391,15 @@ def _lanes():
     fewer active threads than lanes, the lanes are shared out among the active threads.
     """
     return numba.config.NUMBA_NUM_THREADS
+
+
+def _pose_values(pose):
+    """``(x, y, theta)`` floats of a ``(3,)`` pose, or a ValueError."""
+    try:
+        x, y, theta = (float(v) for v in pose)
+    except (TypeError, ValueError):
+        raise ValueError(f"pose must have shape (3,) [x, y, theta], got {np.shape(pose)}") from None
+    return x, y, theta
 
 
 def _check_max_range(max_range):
@@ -379,6 +478,7 @@ class SegmentRaycaster:
         self._no_circles = np.empty((0, 3), dtype=np.float64)
         self._no_segments = np.empty((0, 4), dtype=np.float64)
         self._beam_cache = (np.empty(0), np.empty(0), np.empty(0))
+        self._fan_cache = (None, None, None, None, None)
 
     def _obstacles(self, circles, extra_segments):
         circles = self._no_circles if circles is None else _as_array(circles, 3, "circles")
@@ -485,6 +585,74 @@ class SegmentRaycaster:
             out,
         )
         return out
+
+    def sweep(self, pose, angles, max_range, circles=None, extra_segments=None):
+        """:meth:`scan` for a fan of evenly spaced beams (a lidar's), faster: segments are cast onto beams.
+
+        Instead of walking each beam through the grid, every segment within ``max_range`` of the sensor is tested
+        against the beams of the angular interval it subtends (one beam of slack at each end), so each beam meets
+        only the few segments in its direction. The hit test is the same as :meth:`scan`'s, so the ranges are too.
+
+        Parameters
+        ----------
+        pose : ndarray, shape (3,)
+            Sensor pose in the world.
+        angles : ndarray, shape (B,)
+            Evenly spaced, increasing beam angles relative to the sensor heading, spanning at most 2 pi.
+        max_range, circles, extra_segments
+            As in :meth:`cast`.
+
+        Returns
+        -------
+        ndarray of float64, shape (B,)
+        """
+        x, y, theta = _pose_values(pose)
+        cos_beam, sin_beam, first, step = self._fan(angles)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+            return np.full(cos_beam.size, np.nan)
+        circles, extra = self._obstacles(circles, extra_segments)
+        out = np.empty(cos_beam.size, dtype=np.float64)
+        lo_x, lo_y, cell, nx, ny, cell_start, _ = self._grid_args
+        _sweep(
+            x,
+            y,
+            math.cos(theta),
+            math.sin(theta),
+            first,
+            step,
+            cos_beam,
+            sin_beam,
+            _check_max_range(max_range),
+            lo_x,
+            lo_y,
+            cell,
+            nx,
+            ny,
+            cell_start,
+            self.cell_segments,
+            self.segments,
+            circles,
+            extra,
+            out,
+        )
+        return out
+
+    def _fan(self, angles):
+        """Cosines, sines, first angle and step of evenly spaced beam angles, checked and kept per angle array."""
+        cached = self._fan_cache
+        if angles is cached[0]:
+            return cached[1:]
+        angles = np.ascontiguousarray(angles, dtype=np.float64)
+        if angles.ndim != 1 or angles.size < 2:
+            raise ValueError(f"angles must be (B >= 2,), got {angles.shape}")
+        step = (angles[-1] - angles[0]) / (angles.size - 1)
+        uneven = np.abs(np.diff(angles) - step).max() > 1e-9 * max(1.0, abs(step))
+        if not step > 0 or uneven or step * (angles.size - 1) > 2 * math.pi + 1e-9:
+            raise ValueError("angles must increase evenly and span at most 2 pi")
+        cos_beam, sin_beam = self._beam_directions(angles)
+        kept = angles if not angles.flags.writeable else angles.copy()
+        self._fan_cache = (kept, cos_beam, sin_beam, float(angles[0]), float(step))
+        return self._fan_cache[1:]
 
     def _beam_directions(self, angles):
         """Cosines and sines of the beam angles, kept from the previous call when the angles are the same."""

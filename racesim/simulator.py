@@ -173,8 +173,10 @@ class Simulator:
 
     def scan(self):
         """Take a lidar scan now (also taken automatically at the lidar's rate)."""
-        vx, vy, omega = self.car.base_link_velocity()
-        laser_velocity = (vx, vy + omega * self.config.lidar.offset_x, omega)
+        laser_velocity = None
+        if self.config.lidar.motion_skew:  # only a skewed sweep needs the laser's motion
+            vx, vy, omega = self.car.base_link_velocity()
+            laser_velocity = (vx, vy + omega * self.config.lidar.offset_x, omega)
         circles, edges = self.world.obstacle_geometry() if self.world.obstacles else (None, None)
         stamp = ros_stamp(self.time)
         scan = self.lidar.scan(stamp, self.laser_pose(), laser_velocity, circles=circles, extra_segments=edges)

@@ -264,6 +264,43 @@ def grid_boundary_segments(grid, merge=True):
     return np.column_stack([grid.grid_to_world(starts.astype(float)), grid.grid_to_world(ends.astype(float))])
 
 
+@pytest.mark.parametrize(
+    ("span", "beams"), [(math.radians(270.0), 1081), (2 * math.pi, 720), (0.3, 11), (math.radians(359.0), 2)]
+)
+def test_sweep_equals_scan_bit_for_bit(span, beams):
+    rng = np.random.default_rng(17)
+    segments = random_segments(rng, 400, extent=12.0)
+    caster = SegmentRaycaster(segments, cell_size=0.5)
+    angles = -span / 2 + span / (beams - 1) * np.arange(beams)
+    circles, boxes = np.array([[1.0, 2.0, 0.4]]), box_edges(-3.0, -1.0, -2.5, 0.0)
+    checked = 0
+    for pose in np.column_stack([rng.uniform(-14.0, 14.0, (60, 2)), rng.uniform(-4.0, 4.0, 60)]):
+        expected = caster.scan(pose, angles, 9.0)
+        np.testing.assert_array_equal(caster.sweep(pose, angles, 9.0), expected)
+        with_obstacles = caster.scan(pose, angles, 9.0, circles, boxes)
+        np.testing.assert_array_equal(caster.sweep(pose, angles, 9.0, circles, boxes), with_obstacles)
+        checked += np.isfinite(expected).sum()
+    assert checked > 0.3 * 60 * beams  # mostly hits, some misses
+
+
+def test_sweep_from_on_a_segment_and_along_walls():
+    caster = SegmentRaycaster(square(), cell_size=0.5)
+    angles = np.linspace(-np.pi, np.pi, 9)[:-1]  # the four axes and the diagonals
+    for pose in ([0.0, 0.0, 0.0], [5.0, 0.0, 0.3], [5.0, 5.0, np.pi], [0.0, -5.0, np.pi / 2]):
+        np.testing.assert_array_equal(
+            caster.sweep(np.array(pose), angles, 20.0), caster.scan(np.array(pose), angles, 20.0)
+        )
+    axes = np.array([-np.pi / 2, 0.0, np.pi / 2, np.pi])
+    np.testing.assert_allclose(caster.sweep(np.zeros(3), axes, 20.0), [5.0, 5.0, 5.0, 5.0], rtol=0, atol=1e-12)
+
+
+def test_sweep_refuses_uneven_beams():
+    caster = SegmentRaycaster(square(), cell_size=0.5)
+    with pytest.raises(ValueError, match="increase evenly"):
+        caster.sweep(np.zeros(3), np.array([0.5, 0.0]), 10.0)
+    assert np.all(np.isnan(caster.sweep(np.array([np.nan, 0.0, 0.0]), np.array([0.0, 0.1]), 10.0)))
+
+
 @pytest.fixture(scope="module")
 def basement_loop():
     return load_map("basement_loop")
