@@ -40,13 +40,12 @@ from experiments.runner import (
     run_episode,
 )
 from experiments.scenario import Recording
-from experiments.timeseries import TIMESERIES_COLUMNS
+from experiments.timeseries import TIMESERIES_COLUMNS, timeseries_row
 from localization.geometry import (
     compose,
     planar_covariance_from_6x6,
     planar_covariance_to_6x6,
     quaternion_to_yaw,
-    wrap_angle,
     yaw_to_quaternion,
 )
 from localization.odometry import TwistIntegrator
@@ -389,24 +388,7 @@ def _replay(reader, connections, grid, config, seed, scan_topic, odom_topic, tru
             estimate = pf.update(ranges, angles)
             fresh = reference is not None and stamp - reference_stamp <= REFERENCE_MAX_AGE_S
             truth = reference if fresh else np.full(3, np.nan)
-            covariance = pf.covariance()
-            rows.append(
-                (
-                    stamp,
-                    *truth,
-                    *estimate,
-                    *odometry_pose,
-                    math.hypot(estimate[0] - truth[0], estimate[1] - truth[1]),
-                    math.degrees(abs(wrap_angle(float(estimate[2] - truth[2])))) if fresh else math.nan,
-                    pf.convergence(),
-                    pf.effective_sample_size(),
-                    covariance[0, 0],
-                    covariance[0, 1],
-                    covariance[1, 1],
-                    covariance[2, 2],
-                    math.nan,
-                )
-            )
+            rows.append(timeseries_row(stamp, truth, estimate, odometry_pose, pf, pf.covariance(), math.nan))
             if not snapshot_times or stamp - snapshot_times[-1] >= 1.0 / Recording.particle_snapshot_hz - 1e-9:
                 snapshot_times.append(stamp)
                 snapshots.append(decimate_particles(pf.particles, Recording.particle_snapshot_count))

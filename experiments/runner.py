@@ -11,7 +11,6 @@ noise) and the filter's, so the same scenario and seed give the same record, bit
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -19,7 +18,7 @@ import numpy as np
 
 from experiments.drive import EPSILON_S, ScenarioDrive, seed_streams
 from experiments.metrics import episode_metrics
-from experiments.timeseries import TIMESERIES_COLUMNS
+from experiments.timeseries import TIMESERIES_COLUMNS, timeseries_row
 from localization.geometry import compose, wrap_angle
 from localization.odometry import TwistIntegrator
 from localization.particle_filter import ParticleFilter
@@ -190,23 +189,7 @@ def _row(stamp, sim, pf, estimate, odometry_pose):
     """One time-series row after the scan at ``stamp``, with the covariance and ground truth it was made of."""
     truth = sim.ground_truth()
     covariance = pf.covariance()
-    error_xy = math.hypot(estimate[0] - truth.pose[0], estimate[1] - truth.pose[1])
-    error_theta = math.degrees(abs(wrap_angle(float(estimate[2] - truth.pose[2]))))
-    values = (
-        stamp,
-        *truth.pose,
-        *estimate,
-        *odometry_pose,
-        error_xy,
-        error_theta,
-        pf.convergence(),
-        pf.effective_sample_size(),
-        covariance[0, 0],
-        covariance[0, 1],
-        covariance[1, 1],
-        covariance[2, 2],
-        truth.velocity[0],
-    )
+    values = timeseries_row(stamp, truth.pose, estimate, odometry_pose, pf, covariance, truth.velocity[0])
     return _Row(values, covariance, truth)
 
 

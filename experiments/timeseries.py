@@ -1,5 +1,9 @@
 """The columns of a run's time series: one row per lidar scan, the same for simulated runs and bag replays."""
 
+import math
+
+from localization.geometry import wrap_angle
+
 TIMESERIES_COLUMNS = (
     "t",
     "true_x",
@@ -24,3 +28,38 @@ TIMESERIES_COLUMNS = (
 """One row per lidar scan: time (s); true, estimated and dead-reckoned poses (m, rad, map frame); position error
 (m) and heading error (deg) of the estimate; the percentage of particles within the convergence radius of their
 mean; the effective sample size; the filter's covariance (m^2, rad^2); the car's true forward speed (m/s)."""
+
+
+def timeseries_row(stamp, truth, estimate, odometry_pose, pf, covariance, true_speed):
+    """One row of :data:`TIMESERIES_COLUMNS` after a scan.
+
+    Parameters
+    ----------
+    stamp : float
+        The scan's stamp, s.
+    truth, estimate, odometry_pose : array_like, shape (3,)
+        Map-frame poses; a truth of NaN (no reference) gives NaN errors.
+    pf : localization.particle_filter.ParticleFilter
+        For the convergence and the effective sample size.
+    covariance : ndarray, shape (3, 3)
+        The filter's covariance.
+    true_speed : float
+        m/s (NaN when unknown).
+    """
+    error_xy = math.hypot(estimate[0] - truth[0], estimate[1] - truth[1])
+    error_theta = math.degrees(abs(wrap_angle(float(estimate[2] - truth[2])))) if math.isfinite(truth[2]) else math.nan
+    return (
+        stamp,
+        *truth,
+        *estimate,
+        *odometry_pose,
+        error_xy,
+        error_theta,
+        pf.convergence(),
+        pf.effective_sample_size(),
+        covariance[0, 0],
+        covariance[0, 1],
+        covariance[1, 1],
+        covariance[2, 2],
+        true_speed,
+    )

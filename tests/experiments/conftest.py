@@ -49,6 +49,12 @@ def write_scenario(tmp_path):
     return write
 
 
+@pytest.fixture(scope="session")
+def scenario_file():
+    """``scenario_file(folder, name, duration, extra)`` -> path of a short basement_loop scenario file."""
+    return _write
+
+
 @pytest.fixture(scope="module")
 def four_second_scenario(tmp_path_factory):
     """Path of a 4 s basement_loop scenario without disturbances, shared by a test module."""

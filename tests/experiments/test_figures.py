@@ -21,35 +21,13 @@ from experiments.figures.style import PNG_DPI, format_number
 from experiments.figures.sweep_summary import read_summary
 from experiments.figures.time_axis import LABEL_FONT_PT, label_layout
 from experiments.figures.trajectory import trajectory_figure
-from experiments.metrics import episode_metrics
 from experiments.results import RunResult, load_run, write_run
 from experiments.runner import run_episode
 from experiments.scenario import load_scenario
 from experiments.timeseries import TIMESERIES_COLUMNS
 from localization.map import OccupancyGrid
 
-SCENARIO = """
-description = "three seconds east along the basement loop, swerving and kidnapped"
-map = "basement_loop"
-duration_s = 3.0
-seed = 0
-
-[start]
-x = 0.0
-y = 0.0
-theta_deg = 0.0
-
-[filter]
-num_particles = 100
-num_beams_per_particle = 60
-lidar_offset_x = 0.275
-
-[driver]
-kind = "pure_pursuit"
-speed_mps = 2.0
-loop = false
-waypoints = [[0.0, 0.0], [25.0, 0.0]]
-
+SWERVE_AND_KIDNAP = """
 [recording]
 particle_snapshot_hz = 5.0
 particle_snapshot_count = 50
@@ -69,13 +47,11 @@ RUN_FIGURES = ("convergence", "convergence_slopes", "errors", "trajectory")
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    """A real 3 s closed-loop run on basement_loop, written as a run folder."""
+def run_dir(tmp_path_factory, scenario_file):
+    """A real 3 s closed-loop run on basement_loop with a swerve and a kidnapping, written as a run folder."""
     folder = tmp_path_factory.mktemp("run")
-    (folder / "short.toml").write_text(SCENARIO)
-    record = run_episode(load_scenario(folder / "short.toml"))
-    metrics = episode_metrics(record.timeseries, record.disturbances, record.collisions, record.sim_s, record.wall_s)
-    return write_run(record, metrics, folder / "short_run", command=["test"])
+    record = run_episode(load_scenario(scenario_file(folder, "short", 3.0, SWERVE_AND_KIDNAP)))
+    return write_run(record, record.metrics(), folder / "short_run", command=["test"])
 
 
 def no_simulation(*args, **kwargs):

@@ -60,10 +60,8 @@ def test_the_config_files_are_the_params_files_of_localization_ros():
         assert config.resolve() == (ROOT / "localization" / "ros" / "params" / name).resolve()
 
 
-@pytest.mark.parametrize(("launch", "params"), [("localization_sim", "sim.yaml"), ("localization_car", "car.yaml")])
-def test_the_launch_files_start_the_entry_point_with_their_params_file(launch, params):
-    source = (PACKAGE_DIR / "launch" / f"{launch}.launch.py").read_text()
-    tree = ast.parse(source)
+def _launch_tree(name):
+    tree = ast.parse((PACKAGE_DIR / "launch" / f"{name}.launch.py").read_text())
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
     constants = {
         target.id: node.value.value
@@ -71,7 +69,12 @@ def test_the_launch_files_start_the_entry_point_with_their_params_file(launch, p
         if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant)
         for target in node.targets
     }
-    assert constants == {"PACKAGE": PACKAGE, "PARAMS": params}
+    return tree, constants
+
+
+def test_the_generic_launch_file_starts_the_entry_point_with_a_config_of_the_package():
+    tree, constants = _launch_tree("localization")
+    assert constants == {"PACKAGE": PACKAGE, "DEFAULT_CONFIG": "sim.yaml"}
     executables = [
         keyword.value.value
         for node in ast.walk(tree)
@@ -80,6 +83,25 @@ def test_the_launch_files_start_the_entry_point_with_their_params_file(launch, p
         if keyword.arg == "executable"
     ]
     assert executables == [ENTRY_POINT.split(" = ")[0]]
+    arguments = [
+        node.args[0].value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "DeclareLaunchArgument"
+    ]
+    assert arguments == ["config", "params_file", "map_yaml", "use_sim_time"]
+
+
+@pytest.mark.parametrize(("launch", "params"), [("localization_sim", "sim.yaml"), ("localization_car", "car.yaml")])
+def test_the_sim_and_car_launch_files_include_the_generic_one_with_their_config(launch, params):
+    tree, constants = _launch_tree(launch)
+    assert constants == {"PACKAGE": PACKAGE, "PARAMS": params}
+    (config,) = [
+        node for node in ast.walk(tree) if isinstance(node, ast.Dict) and [k.value for k in node.keys] == ["config"]
+    ]
+    assert config.values[0].id == "PARAMS"
+    included = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and str(n.value).endswith(".launch.py")]
+    assert included == ["localization.launch.py"]
+    assert (PACKAGE_DIR / "config" / params).is_file()
 
 
 @pytest.mark.skipif(
@@ -110,6 +132,7 @@ def test_colcon_builds_the_package_and_its_installed_entry_point_starts_the_node
     share = install / PACKAGE / "share" / PACKAGE
     assert (install / PACKAGE / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
     assert {p.name for p in (share / "launch").iterdir()} == {
+        "localization.launch.py",
         "localization_sim.launch.py",
         "localization_car.launch.py",
     }

@@ -1,15 +1,13 @@
-"""Launch the particle_filter node on the car: ``ros2 launch racelab_localization localization_car.launch.py``.
+"""Launch the particle_filter node on the car (/vesc/odom, base_link, wall time).
 
-Arguments: ``params_file`` (default: this package's config/car.yaml), ``map_yaml`` (empty: take the map from /map),
-``use_sim_time`` (default false: the car runs on wall time). A ``map_yaml`` or ``use_sim_time`` in the params file
-wins over the argument.
+``ros2 launch racelab_localization localization_car.launch.py [map_yaml:=...] [use_sim_time:=...]``: this
+package's localization.launch.py with ``config:=car.yaml``; its other arguments pass through.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
-from launch_ros.actions import Node
-from launch_ros.parameter_descriptions import ParameterValue
+from launch.actions import IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch.substitutions import PathJoinSubstitution
 from launch_ros.substitutions import FindPackageShare
 
 PACKAGE = "racelab_localization"
@@ -17,28 +15,7 @@ PARAMS = "car.yaml"
 
 
 def generate_launch_description():
+    generic = PathJoinSubstitution([FindPackageShare(PACKAGE), "launch", "localization.launch.py"])
     return LaunchDescription(
-        [
-            DeclareLaunchArgument(
-                "params_file",
-                default_value=PathJoinSubstitution([FindPackageShare(PACKAGE), "config", PARAMS]),
-                description="particle_filter parameters in the lab's format",
-            ),
-            DeclareLaunchArgument("map_yaml", default_value="", description="map_server YAML; empty: use /map"),
-            DeclareLaunchArgument("use_sim_time", default_value="false", description="follow /clock"),
-            Node(
-                package=PACKAGE,
-                executable="particle_filter",
-                name="particle_filter",
-                output="screen",
-                # Later entries win: a map_yaml or use_sim_time in the params file overrides the arguments.
-                parameters=[
-                    {
-                        "map_yaml": ParameterValue(LaunchConfiguration("map_yaml"), value_type=str),
-                        "use_sim_time": ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool),
-                    },
-                    LaunchConfiguration("params_file"),
-                ],
-            ),
-        ]
+        [IncludeLaunchDescription(PythonLaunchDescriptionSource(generic), launch_arguments={"config": PARAMS}.items())]
     )
