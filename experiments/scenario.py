@@ -178,7 +178,7 @@ def _resolve_map(reader, base_dir):
         found = candidate.resolve()
     else:
         try:
-            found = find_map(value)
+            found = find_map(value).resolve()  # resolved as a path is, so that the resolved table reads the same
         except MapNotFoundError as exc:
             raise ScenarioError(f"{reader.source}: map: {exc}") from None
     reader.resolved["map"] = str(found)

@@ -53,7 +53,7 @@ def test_defaults_are_the_lab_filter_and_the_rss_car(write_scenario):
         motion_noise=(0.2, 0.2, 0.5),
         motion_noise_floor=(0.004, 0.004, 0.004),
     )
-    assert scenario.map_path == find_map("basement_loop")
+    assert scenario.map_path == find_map("basement_loop").resolve()
     assert scenario.driver.steer_on == "truth"
     assert scenario.driver.control_hz == 40.0
     assert scenario.initial_estimate.std == pytest.approx((0.1, 0.1, 0.1), abs=1e-15)
@@ -119,7 +119,7 @@ def test_missing_required_keys_and_bad_map(tmp_path):
 
 def test_map_override_replaces_the_scenarios_map(write_scenario):
     path = write_scenario()
-    yaml = find_map("basement_loop")
+    yaml = find_map("basement_loop").resolve()
     assert load_scenario(path, map_override=str(yaml)).map_path == yaml
 
 
