@@ -4,7 +4,9 @@ Odometry moves the particles through the motion model (:meth:`ParticleFilter.pre
 them with the beam sensor model and resamples (:meth:`ParticleFilter.update`). The pose estimate is the weighted
 mean position with the circular mean heading. With ``recovery`` on, the filter tracks a slow and a fast average of
 the scan likelihood (augmented MCL, Probabilistic Robotics table 8.3) and injects particles drawn uniformly over
-free space when the fast average falls below the slow one, so that it relocalises after a kidnapping.
+free space when the fast average falls below the slow one, so that it relocalises after a kidnapping. Injected
+particles count in the estimate, its covariance and the convergence only once a scan has weighed them, so that a
+handful of random guesses across the map does not drag the estimate away from a well-localised cloud.
 
 All methods may be called from different threads (odometry and scan callbacks on the car): one lock serialises
 them.
@@ -145,6 +147,7 @@ class ParticleFilter:
         self._beam_cache = (None, None)
         self._log_w_slow = self._log_w_fast = None
         self.last_injected = 0
+        self._belief = None  # weights for the estimate when they differ from _weights (after an injection)
         n = config.num_particles
         self._particles = np.zeros((n, 3))
         self._weights = np.full(n, 1.0 / n)
@@ -233,6 +236,7 @@ class ParticleFilter:
                     raise ValueError("weights must be finite, non-negative and not all zero, one per particle")
                 self._weights = weights / weights.sum()
                 self._weights_uniform = False
+                self._belief = None
 
     def _set_particles(self, particles):
         n = self.num_particles
@@ -240,6 +244,7 @@ class ParticleFilter:
         self._particles = particles
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
+        self._belief = None
         self._log_w_slow = self._log_w_fast = None
 
     def predict(self, odometry):
@@ -305,6 +310,7 @@ class ParticleFilter:
         inject = self._injection_probability(log_prior, log_likelihood, beam_count) if self.config.recovery else 0.0
         self._weights = posterior
         self._weights_uniform = False
+        self._belief = None
         wants_resample = self.config.resample_when == "always" or (
             effective_sample_size(posterior) < self.config.ess_threshold * n
         )
@@ -327,25 +333,40 @@ class ParticleFilter:
         n = self.num_particles
         particles = np.take(self._particles, self._resample(self._weights, self.rng), axis=0)
         injected = int(self.rng.binomial(n, inject_probability)) if inject_probability > 0 else 0
+        self._belief = None
         if injected:
-            particles[self.rng.choice(n, injected, replace=False)] = self.grid.sample_free_poses(injected, self.rng)
+            slots = self.rng.choice(n, injected, replace=False)
+            particles[slots] = self.grid.sample_free_poses(injected, self.rng)
+            if injected < n:
+                # Until a scan has weighed them, random particles are guesses, not belief: keep them out of the
+                # estimate, its covariance and the convergence, which they would drag across the map.
+                belief = np.full(n, 1.0 / (n - injected))
+                belief[slots] = 0.0
+                self._belief = belief
         self.last_injected = injected
         self._particles = particles
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
 
     def estimate(self):
-        """The pose estimate ``[x, y, theta]``: weighted mean position and weighted circular mean heading."""
+        """The pose estimate ``[x, y, theta]``: weighted mean position and weighted circular mean heading.
+
+        Particles injected by recovery at the last update, not yet weighed by a scan, are left out.
+        """
         with self._lock:
             return self._estimate()
 
     def _estimate(self):
-        return _weighted_pose_mean(self._particles, self._weights)
+        return _weighted_pose_mean(self._particles, self._belief_weights())
+
+    def _belief_weights(self):
+        """The weights of the estimate: the particle weights, with particles injected at the last update at 0."""
+        return self._weights if self._belief is None else self._belief
 
     def covariance(self):
         """Weighted covariance ``(3, 3)`` of the particles about the estimate, heading residuals wrapped."""
         with self._lock:
-            return _weighted_covariance(self._particles, self._weights, self._estimate())
+            return _weighted_covariance(self._particles, self._belief_weights(), self._estimate())
 
     def effective_sample_size(self):
         """``1 / sum(w^2)`` of the normalised weights: N for uniform weights, 1 when one particle holds all."""
@@ -359,4 +380,4 @@ class ParticleFilter:
         """
         radius = self.config.convergence_radius if radius is None else radius
         with self._lock:
-            return 100.0 * _weight_within(self._particles, self._weights, float(radius))
+            return 100.0 * _weight_within(self._particles, self._belief_weights(), float(radius))

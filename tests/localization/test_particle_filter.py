@@ -257,3 +257,17 @@ def test_a_config_builds_the_filter_including_its_motion_model():
     assert isinstance(pf.motion_model, OdometryMotionModel)
     with pytest.raises(TypeError, match="either config or"):
         ParticleFilter(box_room(), num_particles=50, config=config)
+
+
+def test_particles_injected_by_recovery_stay_out_of_the_estimate_until_a_scan_weighs_them():
+    pf = ParticleFilter(box_room(), num_particles=100, rng=np.random.default_rng(3), recovery=True)
+    pf.initialize([1.0, -1.0, 0.3], std=[0.01, 0.01, 0.01])
+    pf._resample_particles(inject_probability=0.3)  # as an update does when the likelihood collapses
+    injected = pf.last_injected
+    particles = pf.particles
+    spread = np.hypot(particles[:, 0] - 1.0, particles[:, 1] + 1.0) > 0.2
+    assert 15 <= injected == spread.sum() <= 45
+    np.testing.assert_allclose(pf.estimate()[:2], particles[~spread, :2].mean(axis=0), atol=1e-12)
+    assert pf.convergence() == pytest.approx(100.0)
+    assert np.sqrt(pf.covariance()[0, 0]) < 0.05
+    assert pf.effective_sample_size() == pytest.approx(100.0)  # the weights themselves stay uniform
