@@ -130,3 +130,18 @@ def test_lidar_dropout_occlusion_and_obstacle_reach_the_scan(write_scenario):
             centre = ranges[540]
             car_x = record.timeseries["true_x"][i] + 0.275
             assert centre == pytest.approx(5.0 - 0.25 - car_x, abs=0.06)  # the obstacle, not the far wall
+
+
+def test_the_seed_reports_experiment_on_stata_stays_within_its_goals(stata_map):
+    import dataclasses
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "stata_disturbances.toml"
+    scenario = load_scenario(path)
+    # The first 15 s: the quick acceleration at 6 s and the swerve at 12 s, at the lab's 200 particles.
+    scenario = dataclasses.replace(scenario, duration=15.0, disturbances=scenario.disturbances[:2])
+    metrics = run_episode(scenario, seed=1).metrics()
+    assert metrics["rmse_xy_m"] < 0.06
+    assert metrics["p95_xy_m"] < 0.12
+    assert metrics["rmse_theta_deg"] < 1.5
+    assert metrics["lost"] is False and metrics["collisions"] == 0
