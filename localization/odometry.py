@@ -50,6 +50,11 @@ class TwistIntegrator:
       message covers the gap.
     - otherwise: the message's twist integrated over ``dt``.
 
+    :meth:`advance` extrapolates the latest twist up to a later time (a scan's stamp), so that the particles are
+    where the car is when the scan was taken even if the odometry message just before it is still on its way. A
+    message stamped within the stretch already extrapolated is then late, not wrong: it yields no odometry and no
+    warning, and its twist becomes the one extrapolated next.
+
     Parameters
     ----------
     max_dt : float, optional
@@ -67,6 +72,8 @@ class TwistIntegrator:
             raise ValueError(f"max_dt must be a positive finite number of seconds, got {max_dt!r}")
         self.max_dt = max_dt
         self._previous_stamp = None
+        self._message_stamp = None  # stamp of the latest message; _previous_stamp may be ahead of it (advance)
+        self._twist = None
 
     @property
     def previous_stamp(self):
@@ -75,7 +82,25 @@ class TwistIntegrator:
 
     def reset(self):
         """Forget the previous stamp: the next message starts the stream again."""
-        self._previous_stamp = None
+        self._previous_stamp = self._message_stamp = self._twist = None
+
+    def advance(self, stamp):
+        """Integrate the latest message's twist from where integration stands up to ``stamp`` (seconds).
+
+        Returns
+        -------
+        OdometryStep
+            The extrapolated displacement, or None (no message yet, ``stamp`` not ahead, or not finite); never a
+            warning. Extrapolation covers at most ``max_dt``.
+        """
+        previous = self._previous_stamp
+        if previous is None or self._twist is None or not math.isfinite(stamp) or stamp <= previous:
+            return OdometryStep(None, None)
+        dt = min(stamp - previous, self.max_dt)
+        self._previous_stamp = stamp
+        odometry = integrate_twist(*self._twist, dt)
+        odometry.flags.writeable = False
+        return OdometryStep(odometry, None)
 
     def step(self, stamp, vx, vy, omega):
         """Turn one twist message into an odometry step.
@@ -106,9 +131,13 @@ class TwistIntegrator:
             )
         stamp, vx, vy, omega = values
         previous = self._previous_stamp
-        if previous is None:
-            self._previous_stamp = stamp
+        late = self._message_stamp is not None and self._message_stamp < stamp <= previous
+        if previous is None or late:
+            # The first message; or one whose stretch advance() has already extrapolated.
+            self._previous_stamp = stamp if previous is None else previous
+            self._message_stamp, self._twist = stamp, (vx, vy, omega)
             return OdometryStep(None, None)
+        self._message_stamp, self._twist = stamp, (vx, vy, omega)
         dt = stamp - previous
         if dt <= 0.0:
             self._previous_stamp = stamp

@@ -30,18 +30,18 @@ non-finite /initialpose covariance (the default spread is used) give a warning a
 running and never publishes a non-finite number.
 
 Message stamps are used throughout, so ``use_sim_time`` needs nothing more than /clock, which only the node's own
-clock follows; a message stamped 0 gets the node's clock time instead.
+clock follows; a message stamped 0 gets the node's clock time instead. Before each scan update the particles are
+moved to the scan's stamp with the latest odometry twist (:meth:`TwistIntegrator.advance`), so an odometry
+message that arrives after the scan it precedes costs nothing.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
@@ -61,6 +61,7 @@ from localization.ros.conversions import (
     stamp_to_seconds,
     transform_stamped,
 )
+from localization.ros.lifecycle import run_node
 from localization.ros.map_messages import grid_from_msg
 from localization.ros.parameters import ParameterError, declare_and_read, parameter_overrides
 from localization.ros.scan_messages import ScanError, scan_arrays
@@ -278,6 +279,11 @@ class ParticleFilterNode(Node):
         stamp = self._stamp(msg.header.stamp)
         if not self._accept_scan_stamp(stamp_to_nanoseconds(stamp)):
             return
+        # Bring the particles to the scan's time with the latest twist: the odometry message stamped just before
+        # the scan may arrive after it (separate subscriptions, separate transports).
+        ahead = self._twists.advance(stamp_to_seconds(stamp))
+        if ahead.odometry is not None:
+            pf.predict(ahead.odometry)
         estimate = pf.update(scan.ranges, scan.angles)
         covariance = pf.covariance()
         convergence = pf.convergence()
@@ -358,28 +364,7 @@ class ParticleFilterNode(Node):
 def main(args=None):
     """Run the node until Ctrl-C or an external shutdown: ``python -m localization.ros --ros-args ...``.
 
-    Parameters
-    ----------
-    args : list of str, optional
-        Command-line arguments for rclpy (``sys.argv`` when omitted).
-
-    Returns
-    -------
-    int
-        0 on a normal shutdown, 1 when a parameter is unusable (the error is logged).
+    Returns 0 on a normal shutdown, 1 when a parameter is unusable (the error is logged); see
+    :func:`localization.ros.lifecycle.run_node`.
     """
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ParticleFilterNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ParameterError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ParticleFilterNode, NODE_NAME, args)

@@ -130,7 +130,8 @@ def _ros_value(default):
     return [float(v) for v in default] if isinstance(default, tuple) else default
 
 
-def _type_name(default):
+def expected_type(default):
+    """What a parameter of this default's type must be given as, for error messages."""
     if isinstance(default, bool):
         return "true or false"
     if isinstance(default, int):
@@ -142,13 +143,40 @@ def _type_name(default):
     return f"a list of {len(default)} doubles (write [0.1, 0.0], not [0.1, 0])"
 
 
-def _overrides(node):
+def start_up_values(node):
     """The values the node was started with: params files, ``-p`` arguments and ``parameter_overrides``.
 
     rclpy keeps them in ``Node._parameter_overrides`` (the same attribute from Humble to Kilted) and offers no
-    public accessor; the node needs them to name unknown parameters and to report ill-typed values.
+    public accessor; a node needs them to name unknown parameters and to report ill-typed values.
     """
     return node._parameter_overrides
+
+
+def declare_read_only(node, name, default, description):
+    """Declare one read-only parameter with its description and return its value.
+
+    Raises
+    ------
+    ParameterError
+        If the start-up value has another type than ``default``, naming the parameter and the expected type.
+    """
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    try:
+        return node.declare_parameter(name, _ros_value(default), descriptor).value
+    except InvalidParameterTypeException:
+        given = start_up_values(node)[name].value
+        raise ParameterError(f"parameter {name!r}: expected {expected_type(default)}, got {given!r}") from None
+
+
+def reject_unknown_parameters(node, known):
+    """Raise ParameterError naming every start-up value that is not a declared parameter (a typo in a file)."""
+    unknown = sorted(
+        n for n in start_up_values(node) if not node.has_parameter(n) and not n.startswith("qos_overrides.")
+    )
+    if unknown:
+        raise ParameterError(
+            f"unknown parameter(s) {unknown} for node {node.get_name()!r}; its parameters are {sorted(known)}"
+        )
 
 
 def declare_and_read(node):
@@ -168,21 +196,8 @@ def declare_and_read(node):
         For an unknown parameter name, a value of the wrong type or a value out of range, naming the parameter.
     """
     table = parameter_table()
-    overrides = _overrides(node)
-    values = {}
-    for name, (default, description) in table.items():
-        descriptor = ParameterDescriptor(description=description, read_only=True)
-        try:
-            values[name] = node.declare_parameter(name, _ros_value(default), descriptor).value
-        except InvalidParameterTypeException:
-            raise ParameterError(
-                f"parameter {name!r}: expected {_type_name(default)}, got {overrides[name].value!r}"
-            ) from None
-    unknown = sorted(n for n in overrides if not node.has_parameter(n) and not n.startswith("qos_overrides."))
-    if unknown:
-        raise ParameterError(
-            f"unknown parameter(s) {unknown} for node {node.get_name()!r}; its parameters are {sorted(table)}"
-        )
+    values = {name: declare_read_only(node, name, default, text) for name, (default, text) in table.items()}
+    reject_unknown_parameters(node, table)
     return _settings(values)
 
 

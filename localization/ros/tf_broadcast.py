@@ -1,10 +1,11 @@
-"""Sending transforms to ``/tf`` with whatever this ROS installation offers.
+"""Sending transforms to ``/tf`` (or latching them on ``/tf_static``) with whatever this ROS installation offers.
 
 In order of preference:
 
-1. ``tf2_ros.TransformBroadcaster`` (a full ROS install, as on the car);
+1. ``tf2_ros.TransformBroadcaster`` or ``StaticTransformBroadcaster`` (a full ROS install, as on the car);
 2. a ``tf2_msgs/TFMessage`` publisher on ``/tf`` with the QoS of tf2_ros's broadcaster (reliable, volatile,
-   depth 100), for installs that have the message package but not tf2_ros;
+   depth 100), or on ``/tf_static`` with its static one's (reliable, transient local, depth 1, so that a late
+   listener still gets the transforms), for installs that have the message package but not tf2_ros;
 3. nothing, when neither is importable (the ROS wheels on PyPI ship neither): :attr:`TransformSender.backend`
    is ``"unavailable"`` and the node says so once at start-up.
 """
@@ -13,8 +14,12 @@ from __future__ import annotations
 
 import importlib
 
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
 TF_TOPIC = "/tf"
 TF_QOS_DEPTH = 100
+TF_STATIC_TOPIC = "/tf_static"
+TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def _import(module, attribute):
@@ -30,6 +35,8 @@ class TransformSender:
     Parameters
     ----------
     node : rclpy.node.Node
+    static : bool
+        Latch on ``/tf_static`` (each :meth:`send` replaces the node's static transforms) instead of ``/tf``.
 
     Attributes
     ----------
@@ -37,8 +44,8 @@ class TransformSender:
         How transforms leave the node.
     """
 
-    def __init__(self, node):
-        broadcaster = _import("tf2_ros", "TransformBroadcaster")
+    def __init__(self, node, static=False):
+        broadcaster = _import("tf2_ros", "StaticTransformBroadcaster" if static else "TransformBroadcaster")
         message = _import("tf2_msgs.msg", "TFMessage")
         self._broadcaster = self._publisher = self._message = None
         if broadcaster is not None:
@@ -47,13 +54,15 @@ class TransformSender:
         elif message is not None:
             self.backend = "tf2_msgs"
             self._message = message
-            self._publisher = node.create_publisher(message, TF_TOPIC, TF_QOS_DEPTH)
+            topic, qos = (TF_STATIC_TOPIC, TF_STATIC_QOS) if static else (TF_TOPIC, TF_QOS_DEPTH)
+            self._publisher = node.create_publisher(message, topic, qos)
         else:
             self.backend = "unavailable"
 
-    def send(self, transform):
-        """Broadcast one transform; does nothing when :attr:`backend` is ``"unavailable"``."""
+    def send(self, transforms):
+        """Broadcast one transform or a list of them; does nothing when :attr:`backend` is ``"unavailable"``."""
+        transforms = list(transforms) if isinstance(transforms, (list, tuple)) else [transforms]
         if self._broadcaster is not None:
-            self._broadcaster.sendTransform(transform)
+            self._broadcaster.sendTransform(transforms)
         elif self._publisher is not None:
-            self._publisher.publish(self._message(transforms=[transform]))
+            self._publisher.publish(self._message(transforms=transforms))

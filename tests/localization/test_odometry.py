@@ -135,3 +135,25 @@ def test_odometry_step_is_frozen_and_read_only():
 def test_max_dt_must_be_positive_and_finite(bad):
     with pytest.raises(ValueError, match="max_dt"):
         TwistIntegrator(max_dt=bad)
+
+
+def test_advance_extrapolates_the_latest_twist_and_a_late_message_is_absorbed():
+    twists = TwistIntegrator()
+    assert twists.advance(1.0).odometry is None  # nothing to extrapolate yet
+    twists.step(0.0, 1.0, 0.0, 0.0)
+    first = twists.step(0.02, 2.0, 0.0, 0.0)
+    np.testing.assert_allclose(first.odometry, [0.04, 0.0, 0.0])
+    # A scan at 0.03 s: the last twist (2 m/s) carries the particles 0.02 m further.
+    np.testing.assert_allclose(twists.advance(0.03).odometry, [0.02, 0.0, 0.0])
+    assert twists.advance(0.03).odometry is None  # already there
+    # The message stamped 0.025 s arrives late: covered by the extrapolation, so no motion and no warning.
+    late = twists.step(0.025, 3.0, 0.0, 0.0)
+    assert late.odometry is None and late.warning is None
+    # The next one integrates its own twist from 0.03 s, where integration stands.
+    after = twists.step(0.04, 4.0, 0.0, 0.0)
+    np.testing.assert_allclose(after.odometry, [0.04, 0.0, 0.0])
+    assert after.warning is None
+    # A stamp before the latest message is still a fault.
+    assert "not after the previous stamp" in twists.step(0.01, 1.0, 0.0, 0.0).warning
+    twists.step(1.0, 1.0, 0.0, 0.5)
+    np.testing.assert_allclose(twists.advance(3.0).odometry, integrate_twist(1.0, 0.0, 0.5, twists.max_dt))
