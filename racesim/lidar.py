@@ -12,8 +12,8 @@ with, plus the moving obstacles of the moment. The measurement model then gives 
 Finally the REP 117 rules: a value above ``range_max`` becomes ``+inf`` (nothing within range) and one below
 ``range_min`` becomes ``-inf`` (too close to measure). Ranges are float32, as in ``sensor_msgs/LaserScan``.
 
-A scan draws ``num_beams`` uniforms (the fates, and where a random or short return lands) and ``num_beams``
-normals, whatever the configuration and the scene, so a seed reproduces a run bit for bit.
+A scan draws ``num_beams`` float32 uniforms (the fates, and where a random or short return lands) and
+``num_beams`` float32 normals, whatever the configuration and the scene, so a seed reproduces a run bit for bit.
 
 With ``motion_skew`` the beams are not simultaneous: the mirror sweeps the field of view in
 ``sweep_time * field_of_view / 2 pi`` seconds, beam ``i`` leaves ``i * time_increment`` after the first, and a
@@ -156,6 +156,17 @@ class LidarConfig:
         return 1.0 / self.rate_hz
 
 
+def _finite_pose(pose):
+    """``(x, y, theta)`` floats of a pose (any sequence of three numbers), or a ValueError."""
+    try:
+        x, y, theta = (float(v) for v in (pose.tolist() if isinstance(pose, np.ndarray) else pose))
+    except (TypeError, ValueError):
+        raise ValueError(f"laser_pose must be three finite numbers [x, y, theta], got {pose!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+        raise ValueError(f"laser_pose must be three finite numbers [x, y, theta], got {pose!r}")
+    return x, y, theta
+
+
 @numba.njit(cache=True)
 def _measure(true_ranges, uniforms, normals, range_min, range_max, sigma_hit, p_short, p_dropout, p_random):
     """Apply the error model of the module docstring beam by beam; float32 ranges ``(B,)``.
@@ -257,11 +268,10 @@ class Lidar:
         Parameters are those of :meth:`scan`. Walls are looked for up to a few ``sigma_hit`` beyond
         ``range_max``, so a value can exceed ``range_max`` by that much.
         """
-        laser_pose = np.asarray(laser_pose, dtype=np.float64)
-        if laser_pose.shape != (3,) or not all(map(math.isfinite, laser_pose.tolist())):
-            raise ValueError(f"laser_pose must be three finite numbers [x, y, theta], got {laser_pose!r}")
+        pose = _finite_pose(laser_pose)
         if not (self.config.motion_skew and velocity is not None):
-            return self.raycaster.sweep(laser_pose, self.angles, self._cast_range, circles, extra_segments)
+            return self.raycaster.sweep(pose, self.angles, self._cast_range, circles, extra_segments)
+        laser_pose = np.array(pose)
         velocity = np.asarray(velocity, dtype=np.float64)
         if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
             raise ValueError(f"velocity must be three finite numbers [vx, vy, omega], got {velocity!r}")
@@ -293,8 +303,9 @@ class Lidar:
         """
         cfg = self.config
         true = self.true_ranges(laser_pose, velocity, circles, extra_segments)
-        uniforms = self.rng.random(cfg.num_beams)
-        normals = self.rng.standard_normal(cfg.num_beams)
+        # float32 draws, like the ranges they perturb, cost a sixth less than float64 ones.
+        uniforms = self.rng.random(cfg.num_beams, dtype=np.float32)
+        normals = self.rng.standard_normal(cfg.num_beams, dtype=np.float32)
         ranges = _measure(
             true,
             uniforms,

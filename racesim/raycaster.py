@@ -238,6 +238,27 @@ def _cast_poses(
 
 
 @numba.njit(cache=True, inline="always")
+def _coarse_atan2(y, x):
+    """``atan2(y, x)`` to within 1e-5 rad, several times faster: a degree-11 odd minimax polynomial for atan on
+    [0, 1] after folding into the first octant. Accurate enough to pick the beams a segment may hit (one beam of
+    slack is 4e-3 rad); never used for a range."""
+    ax, ay = abs(x), abs(y)
+    big, small = max(ax, ay), min(ax, ay)
+    if big == 0.0:
+        return 0.0
+    z = small / big
+    z2 = z * z
+    r = z * (
+        0.99997726 + z2 * (-0.33262347 + z2 * (0.19354346 + z2 * (-0.11643287 + z2 * (0.05265332 - z2 * 0.01172120))))
+    )
+    if ay > ax:
+        r = 0.5 * math.pi - r
+    if x < 0.0:
+        r = math.pi - r
+    return -r if y < 0.0 else r
+
+
+@numba.njit(cache=True, inline="always")
 def _fan_index_range(a, b, span, count):
     """Indices ``[first, last]`` of the beams at ``k * step`` whose angles may fall in ``[a, b]`` (one beam of slack
     on each side, so that rounding never drops a beam the exact test would hit); ``span = step``."""
@@ -305,8 +326,8 @@ def _sweep(
                     continue
                 # Angles of the two ends from beam 0, in [0, 2 pi); the segment subtends the shorter arc between.
                 bx, by = ax + ex, ay + ey
-                alpha = math.atan2(c0 * ay - s0 * ax, c0 * ax + s0 * ay)
-                beta = math.atan2(c0 * by - s0 * bx, c0 * bx + s0 * by)
+                alpha = _coarse_atan2(c0 * ay - s0 * ax, c0 * ax + s0 * ay)
+                beta = _coarse_atan2(c0 * by - s0 * bx, c0 * bx + s0 * by)
                 alpha = alpha + two_pi if alpha < 0.0 else alpha
                 beta = beta + two_pi if beta < 0.0 else beta
                 lo, hi = min(alpha, beta), max(alpha, beta)

@@ -166,10 +166,13 @@ class Simulator:
         return events
 
     def laser_pose(self):
-        """World pose of the laser frame, ``lidar.offset_x`` ahead of base_link."""
+        """World pose ``(3,)`` of the laser frame, ``lidar.offset_x`` ahead of base_link."""
+        return np.array(self._laser_pose_values())
+
+    def _laser_pose_values(self):
         x, y, theta = self.car.base_link_pose()
         offset = self.config.lidar.offset_x
-        return np.array([x + offset * math.cos(theta), y + offset * math.sin(theta), theta])
+        return x + offset * math.cos(theta), y + offset * math.sin(theta), theta
 
     def scan(self):
         """Take a lidar scan now (also taken automatically at the lidar's rate)."""
@@ -179,7 +182,8 @@ class Simulator:
             laser_velocity = (vx, vy + omega * self.config.lidar.offset_x, omega)
         circles, edges = self.world.obstacle_geometry() if self.world.obstacles else (None, None)
         stamp = ros_stamp(self.time)
-        scan = self.lidar.scan(stamp, self.laser_pose(), laser_velocity, circles=circles, extra_segments=edges)
+        laser = self._laser_pose_values()
+        scan = self.lidar.scan(stamp, laser, laser_velocity, circles=circles, extra_segments=edges)
         if self.lidar_blocked:
             return type(scan)(**{**scan.__dict__, "ranges": np.full_like(scan.ranges, np.inf)})
         return scan

@@ -372,3 +372,15 @@ def test_nan_rays_give_nan_and_bad_input_is_refused():
         caster.scan(np.zeros(3), AXES, 5.0, circles=[[0.0, 0.0, -1.0]])
     with pytest.raises(ValueError, match="extra_segments"):
         caster.scan(np.zeros(3), AXES, 5.0, extra_segments=[[0.0, 0.0, 1.0]])
+
+
+def test_the_coarse_atan2_that_picks_a_segments_beams_is_within_1e5_rad():
+    from racesim.raycaster import _coarse_atan2
+
+    angles = np.linspace(-np.pi, np.pi, 2001)
+    for radius in (1e-3, 1.0, 40.0):
+        for angle in angles:
+            y, x = radius * math.sin(angle), radius * math.cos(angle)
+            assert abs(_coarse_atan2(y, x) - math.atan2(y, x)) < 1e-5
+    for y, x in ((0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (0.0, 0.0)):
+        assert _coarse_atan2(y, x) == pytest.approx(math.atan2(y, x), abs=1e-5)
