@@ -6,12 +6,14 @@ Measures, on ``scenarios/stata_disturbances.toml`` (the lab's 200 particles and 
    warm-up run;
 2. the wall time of the whole ``racelab run`` command of that 60 s scenario, start-up included, in a fresh
    process;
-3. sweep throughput: the same batch of short runs through 1 and then 2 local workers, in runs per minute.
+3. sweep throughput: the same batch of short runs (the scenario's first 15 s, without its disturbances) through 1
+   and then 2 warm local workers (the sweep's own process pool), in runs per minute.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import subprocess
@@ -24,10 +26,10 @@ from pathlib import Path
 from experiments.results import PROJECT_ROOT
 from experiments.runner import run_episode
 from experiments.scenario import load_scenario
-from experiments.sweep import load_sweep, run_sweep
+from experiments.sweep import execute_run, load_sweep, make_executor
 
 SCENARIO = PROJECT_ROOT / "scenarios" / "stata_disturbances.toml"
-SWEEP_RUNS = 8
+SWEEP_RUNS = 12
 SWEEP_RUN_SECONDS = 15.0
 
 
@@ -50,7 +52,11 @@ def run_command_seconds(map_override=None):
 
 
 def sweep_throughput(workers, map_override=None):
-    """Runs per minute of a batch of :data:`SWEEP_RUNS` short runs through ``workers`` local processes."""
+    """Runs per minute of :data:`SWEEP_RUNS` short runs through ``workers`` local processes, once they are warm.
+
+    Each worker first does a 1 s run (process start, imports, numba's cache, the map and its lookup table: a few
+    seconds that a real sweep of many runs pays once), then the batch is timed from submission to the last result.
+    """
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         base = SCENARIO.read_text()
@@ -64,16 +70,25 @@ def sweep_throughput(workers, map_override=None):
                 seeds = {SWEEP_RUNS}
                 [set]
                 "duration_s" = {SWEEP_RUN_SECONDS}
+                "disturbances" = []
                 """
             )
         )
-        sweep = load_sweep(folder / "bench.toml")
+        runs = load_sweep(folder / "bench.toml").runs
+    warm_up = [dataclasses.replace(spec, table={**spec.table, "duration_s": 1.0}) for spec in runs[:workers]]
+    executor, close = make_executor(workers)
+    try:
+        for future in [executor.submit(execute_run, spec) for spec in warm_up]:
+            future.result()
         started = time.perf_counter()
-        rows = run_sweep(sweep, folder / "out", workers=workers)
+        outcomes = [future.result() for future in [executor.submit(execute_run, spec) for spec in runs]]
         elapsed = time.perf_counter() - started
-        if any(row["status"] != "done" for row in rows):
-            raise RuntimeError("a benchmark run failed; see " + str(folder / "out"))
-        return 60.0 * len(rows) / elapsed
+    finally:
+        close()
+    failed = [outcome[1] for outcome in outcomes if outcome[0] != "done"]
+    if failed:
+        raise RuntimeError(f"a benchmark run failed:\n{failed[0]}")
+    return 60.0 * len(runs) / elapsed
 
 
 def main(argv=None):
