@@ -20,6 +20,7 @@ import itertools
 import os
 import platform
 import random
+import signal
 import subprocess
 import sys
 import threading
@@ -169,6 +170,16 @@ def _error(car, key, xy, t0):
     return float(np.hypot(*(np.asarray(xy) - car.pose(t)[:2])))
 
 
+def _stop(process, grace_s=20.0):
+    """Ctrl-C the node process (rclpy shuts down cleanly on SIGINT); kill it if it has not exited in ``grace_s``."""
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m localization.ros.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--map", default="stata_basement", help="map name on the search path, or a YAML path")
@@ -211,8 +222,7 @@ def main(argv=None):
                 latencies, dropped, answered = _run(player, messages, warm_up)
             finally:
                 player.close()
-                node.terminate()
-                node.wait(timeout=20)
+                _stop(node)
             rows.append(
                 {
                     "particles": particles,
