@@ -8,12 +8,13 @@
     racelab bench
 
 Exit status: 0 on success, 1 when a run or some runs of a sweep failed, 2 for bad input (a scenario or sweep file
-that does not read, a missing map or results folder), 130 on Ctrl-C.
+that does not read, a missing map or results folder), 130 on Ctrl-C, 141 when the output pipe closes.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -23,7 +24,7 @@ from experiments.results import DEFAULT_RESULTS_DIR, git_state, is_run_dir, new_
 from experiments.tables import ScenarioError
 from localization.map import MapFileError, MapNotFoundError
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 130, 141
 
 
 class UsageError(Exception):
@@ -285,6 +286,10 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("racelab: interrupted; finished runs are kept", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # Whoever read the output went away (``racelab figures DIR | head``): stop quietly, as shell tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

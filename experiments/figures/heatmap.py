@@ -14,6 +14,8 @@ from experiments.figures.style import format_like, format_number, new_figure, st
 from experiments.figures.sweep_summary import metric_heading, metric_label, value_label
 
 MAX_PANEL_COLUMNS = 3
+LOG_SCALE_RATIO = 10.0
+"""Above this ratio of the largest to the smallest cell, the colour scale is logarithmic."""
 MISSING = "#d9d9d9"
 
 
@@ -89,9 +91,12 @@ def heatmap_figure(summary, metric):
     figure = new_figure(width, height)
     axes_grid = np.atleast_1d(figure.subplots(lines, columns, squeeze=False).ravel())
     cmap = matplotlib.colormaps["viridis"].with_extremes(bad=MISSING)
+    # Over more than a decade (a lost setting beside good ones) a linear scale paints every good cell alike.
+    logarithmic = low > 0 and high / low > LOG_SCALE_RATIO
+    norm = matplotlib.colors.LogNorm(vmin=low, vmax=high) if logarithmic else matplotlib.colors.Normalize(low, high)
     image = None
     for axes, panel, (means, stds, counts) in zip(axes_grid, panels, grids, strict=False):
-        image = axes.imshow(np.ma.masked_invalid(means), origin="lower", cmap=cmap, vmin=low, vmax=high, aspect="auto")
+        image = axes.imshow(np.ma.masked_invalid(means), origin="lower", cmap=cmap, norm=norm, aspect="auto")
         for (i, j), mean in np.ndenumerate(means):
             if np.isfinite(mean):
                 spread = f"±{format_like(stds[i, j], mean)}" if counts[i, j] > 1 else "1 seed"
@@ -110,7 +115,7 @@ def heatmap_figure(summary, metric):
     for axes in axes_grid[len(panels) :]:
         axes.set_visible(False)
     colourbar = figure.colorbar(image, ax=list(axes_grid[: len(panels)]), shrink=0.9)
-    colourbar.set_label(metric_label(metric))
+    colourbar.set_label(metric_label(metric) + (", log scale" if logarithmic else ""))
     note = summary.skipped_note(metric)
     figure.suptitle(f"{metric_heading(metric)}, mean ± std over seeds\n{summary.title}" + (f"\n{note}" if note else ""))
     return figure

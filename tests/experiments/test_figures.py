@@ -240,6 +240,21 @@ def expected_means(rows, x_key, y_key, metric, **fixed):
     return means
 
 
+def test_heatmap_colours_go_logarithmic_over_more_than_a_decade(tmp_path):
+    import matplotlib.colors
+
+    rows = [r for r in two_key_rows(np.random.default_rng(3)) if r["status"] == "done" and r["rmse_xy_m"] != ""]
+    summary = read_summary(write_summary(tmp_path / "linear", ["a", "b"], rows))
+    assert type(heatmap_figure(summary, "rmse_xy_m").axes[0].images[0].norm) is matplotlib.colors.Normalize
+    for row in rows:
+        if row["a"] == 0.1 and row["b"] == 1:
+            row["rmse_xy_m"] = 30.0  # a lost setting beside good ones
+    summary = read_summary(write_summary(tmp_path / "lost", ["a", "b"], rows))
+    figure = heatmap_figure(summary, "rmse_xy_m")
+    assert isinstance(figure.axes[0].images[0].norm, matplotlib.colors.LogNorm)
+    assert figure.axes[-1].get_ylabel().endswith(", log scale")
+
+
 def test_heatmap_cells_are_the_seed_means(tmp_path):
     rows = two_key_rows(np.random.default_rng(3))
     summary = read_summary(write_summary(tmp_path / "sweep", ["a", "b"], rows))
