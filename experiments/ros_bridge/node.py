@@ -52,7 +52,6 @@ from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from nav_msgs.msg import Odometry as OdometryMsg
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -70,7 +69,7 @@ from experiments.ros_bridge.messages import (
 from experiments.ros_bridge.parameters import declare_and_read, parameter_overrides
 from localization.geometry import wrap_angle
 from localization.ros.conversions import pose_from_msg, transform_stamped
-from localization.ros.lifecycle import run_node
+from localization.ros.lifecycle import ParameterizedNode, run_node
 from localization.ros.map_messages import grid_to_msg
 from localization.ros.node import MAP_QOS
 from localization.ros.parameters import ParameterError
@@ -95,7 +94,7 @@ TRUTH_QOS_DEPTH = 100
 POSE_QOS_DEPTH = 10
 
 
-class SimulatorBridge(Node):
+class SimulatorBridge(ParameterizedNode):
     """A scenario's simulated car as a ROS 2 node (see the module docstring for its topics).
 
     Parameters
@@ -131,16 +130,11 @@ class SimulatorBridge(Node):
         repeats while the bridge holds for the filter).
     """
 
-    def __init__(self, node_name=NODE_NAME, *, parameters=None, **node_kwargs):
-        overrides = list(node_kwargs.pop("parameter_overrides", None) or [])
-        overrides += parameter_overrides(parameters or {})
-        super().__init__(node_name, parameter_overrides=overrides, **node_kwargs)
+    to_overrides = staticmethod(parameter_overrides)
+
+    def __init__(self, node_name=NODE_NAME, **kwargs):
         self.drive = None
-        try:
-            self._start()
-        except ParameterError:
-            self.destroy_node()
-            raise
+        super().__init__(node_name, **kwargs)
 
     def _start(self):
         self._log = self.get_logger()

@@ -1,9 +1,11 @@
-"""Running a node as a program, in the explicit form that works from Humble (Python 3.10) on."""
+"""Building a node from plain parameters, and running it as a program in the explicit form that works from
+Humble (Python 3.10) on."""
 
 from __future__ import annotations
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
 
 from localization.ros.parameters import ParameterError
 
@@ -42,3 +44,30 @@ def run_node(make_node, node_name, args=None, spin=rclpy.spin):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+class ParameterizedNode(Node):
+    """A node whose parameters may also be given as plain Python values, set up once they are declared.
+
+    Subclasses set ``to_overrides`` (a function from plain values to rclpy Parameters, typed as the subclass
+    declares them) and define ``_start`` (declare and read the parameters, create the topics); a ParameterError
+    from it destroys the half-built node and propagates.
+
+    Parameters
+    ----------
+    node_name : str
+    parameters : mapping of str to value, optional
+        Plain values, converted by :attr:`to_overrides` and put after any ``parameter_overrides``.
+    **node_kwargs
+        The rest of rclpy's Node arguments (``context``, ``namespace``, ``cli_args``, ``parameter_overrides``).
+    """
+
+    def __init__(self, node_name, *, parameters=None, **node_kwargs):
+        overrides = list(node_kwargs.pop("parameter_overrides", None) or [])
+        overrides += self.to_overrides(parameters or {})
+        super().__init__(node_name, parameter_overrides=overrides, **node_kwargs)
+        try:
+            self._start()
+        except ParameterError:
+            self.destroy_node()
+            raise

@@ -42,7 +42,6 @@ import numpy as np
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float32
@@ -61,7 +60,7 @@ from localization.ros.conversions import (
     stamp_to_seconds,
     transform_stamped,
 )
-from localization.ros.lifecycle import run_node
+from localization.ros.lifecycle import ParameterizedNode, run_node
 from localization.ros.map_messages import grid_from_msg
 from localization.ros.parameters import ParameterError, declare_and_read, parameter_overrides
 from localization.ros.scan_messages import ScanError, scan_arrays
@@ -74,7 +73,7 @@ ODOMETRY_QOS_DEPTH = 50
 MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-class ParticleFilterNode(Node):
+class ParticleFilterNode(ParameterizedNode):
     """Monte Carlo Localization as a ROS 2 node.
 
     Parameters
@@ -102,18 +101,13 @@ class ParticleFilterNode(Node):
         The last transform sent to /tf (kept even when no TF backend is installed).
     """
 
-    def __init__(self, node_name=NODE_NAME, *, parameters=None, **node_kwargs):
-        overrides = list(node_kwargs.pop("parameter_overrides", None) or [])
-        overrides += parameter_overrides(parameters or {})
-        super().__init__(node_name, parameter_overrides=overrides, **node_kwargs)
-        self._log = self.get_logger()
-        try:
-            self._start()
-        except ParameterError:
-            self.destroy_node()
-            raise
+    to_overrides = staticmethod(parameter_overrides)
+
+    def __init__(self, node_name=NODE_NAME, **kwargs):
+        super().__init__(node_name, **kwargs)
 
     def _start(self):
+        self._log = self.get_logger()
         self.settings = settings = declare_and_read(self)
         self.particle_filter = None
         self.latest_transform = None
