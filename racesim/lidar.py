@@ -31,6 +31,7 @@ import numpy as np
 
 from localization.geometry import compose, integrate_twist
 from racesim.messages import LaserScan
+from racesim.raycaster import pose_values
 
 MAX_RANGE_LIMIT_M = 30.0
 """Largest ``range_max`` accepted, metres (the UST-10LX is specified to 10 m and detects to about 30 m)."""
@@ -157,11 +158,8 @@ class LidarConfig:
 
 
 def _finite_pose(pose):
-    """``(x, y, theta)`` floats of a pose (any sequence of three numbers), or a ValueError."""
-    try:
-        x, y, theta = (float(v) for v in (pose.tolist() if isinstance(pose, np.ndarray) else pose))
-    except (TypeError, ValueError):
-        raise ValueError(f"laser_pose must be three finite numbers [x, y, theta], got {pose!r}") from None
+    """``(x, y, theta)`` floats of the laser pose, or a ValueError unless they are three finite numbers."""
+    x, y, theta = pose_values(pose, "laser_pose")
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
         raise ValueError(f"laser_pose must be three finite numbers [x, y, theta], got {pose!r}")
     return x, y, theta

@@ -414,12 +414,12 @@ def _lanes():
     return numba.config.NUMBA_NUM_THREADS
 
 
-def _pose_values(pose):
-    """``(x, y, theta)`` floats of a ``(3,)`` pose, or a ValueError."""
+def pose_values(pose, what="pose"):
+    """``(x, y, theta)`` floats of a pose (an array or any sequence of three numbers), or a ValueError naming it."""
     try:
-        x, y, theta = (float(v) for v in pose)
+        x, y, theta = (float(v) for v in (pose.tolist() if isinstance(pose, np.ndarray) else pose))
     except (TypeError, ValueError):
-        raise ValueError(f"pose must have shape (3,) [x, y, theta], got {np.shape(pose)}") from None
+        raise ValueError(f"{what} must be three numbers [x, y, theta], got {pose!r}") from None
     return x, y, theta
 
 
@@ -627,7 +627,7 @@ class SegmentRaycaster:
         -------
         ndarray of float64, shape (B,)
         """
-        x, y, theta = _pose_values(pose)
+        x, y, theta = pose_values(pose)
         cos_beam, sin_beam, first, step = self._fan(angles)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
             return np.full(cos_beam.size, np.nan)

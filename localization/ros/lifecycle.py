@@ -31,19 +31,20 @@ def run_node(make_node, node_name, args=None, spin=rclpy.spin):
     """
     rclpy.init(args=args)
     node = None
+    status = 0  # also after Ctrl-C or a shutdown from outside: both are a normal end
     try:
         node = make_node()
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        status = 0
     except ParameterError as exc:
         rclpy.logging.get_logger(node_name).fatal(str(exc))
-        return 1
+        status = 1
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return status
 
 
 class ParameterizedNode(Node):
