@@ -1,9 +1,9 @@
 """Drive one lap of the project's ``basement_loop`` map with pure pursuit, and plot truth against VESC odometry.
 
 The controller (:class:`experiments.drivers.pure_pursuit.PurePursuit`) steers on the ground-truth pose along the
-loop's centreline waypoints (``LOOP_WAYPOINTS_M`` of ``maps/draw_basement_loop.py``, which drew the map), at
-2.5 m/s on the straights, slowing before tight turns so that the tyres keep their grip. The simulator runs
-directly (no gymnasium): 200 Hz physics, the controller at 40 Hz. The figure shows the map, the driven path
+loop's centreline waypoints (``LOOP_WAYPOINTS_M`` of :mod:`localization.maps.draw_basement_loop`, which drew the
+map), at 2.5 m/s on the straights, slowing before tight turns so that the tyres keep their grip. The simulator
+runs directly (no gymnasium): 200 Hz physics, the controller at 40 Hz. The figure shows the map, the driven path
 (truth) and the path dead-reckoned from the VESC odometry, which drifts away from the truth (speed and steering
 noise, wheel slip in the turns).
 
@@ -16,7 +16,6 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ import numpy as np
 from experiments.drivers.pure_pursuit import PurePursuit, PurePursuitSettings
 from localization.geometry import compose
 from localization.map import load_map
+from localization.maps.draw_basement_loop import LOOP_WAYPOINTS_M
 from racesim.messages import Collision, Odometry
 from racesim.render import UNKNOWN_RGB, map_raster
 from racesim.simulator import Simulator
@@ -37,22 +37,13 @@ MAX_LATERAL_ACCELERATION = 4.0  # m/s^2, well inside the tyres' mu g = 6.9 m/s^2
 MAX_LAP_TIME_S = 240.0
 
 
-def load_loop_waypoints():
-    """``LOOP_WAYPOINTS_M`` from ``maps/draw_basement_loop.py`` (imported from its path: maps/ is not a package)."""
-    path = ROOT / "maps" / "draw_basement_loop.py"
-    spec = importlib.util.spec_from_file_location("draw_basement_loop", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return np.array(module.LOOP_WAYPOINTS_M, dtype=float)
-
-
 def drive_lap(speed=2.5, seed=0):
     """Drive one lap; returns a dict of the truth and odometry paths, lap time, collisions, and the grid."""
     grid = load_map(MAP_NAME)
     start = np.zeros(3)
     sim = Simulator(grid, seed=seed, start_pose=start)
     car = sim.config.car
-    waypoints = load_loop_waypoints()
+    waypoints = np.array(LOOP_WAYPOINTS_M, dtype=float)
     settings = PurePursuitSettings(
         waypoints=tuple(map(tuple, waypoints)),
         speed=speed,

@@ -2,7 +2,7 @@
 
 (a) the RSS car: physics at 200 Hz, VESC odometry at 50 Hz, a 1081-beam lidar at 40 Hz;
 (b) f1tenth_gym's configuration: a 1080-beam scan every 10 ms (physics still at 200 Hz);
-(c) the lidar alone: 1081-beam scans per second from random free poses, with 1 and 2 threads.
+(c) the lidar alone: 1081-beam scans per second from random free poses (one sweep per scan, on one thread).
 The car drives straight from the start pose at 1.5 m/s, which keeps it in the Stata hallway.
 """
 
@@ -15,7 +15,6 @@ import platform
 import sys
 import time
 
-import numba
 import numpy as np
 
 from localization.map import MapNotFoundError, load_map
@@ -41,22 +40,21 @@ def realtime_factor(grid, world, config, start_pose, sim_seconds=10.0):
     return sim_seconds / (time.perf_counter() - started)
 
 
-def scans_per_second(sim, grid, rng, threads, min_seconds=1.0):
-    """Lidar scans per second (the simulator's own scan, noise included) from random free poses."""
+def scans_per_second(sim, grid, rng, min_seconds=1.0):
+    """Lidar scans per second (the simulator's own scan, noise included) from random free poses.
+
+    Without motion skew a scan is one :meth:`SegmentRaycaster.sweep`, a serial kernel, so numba's thread count
+    does not change it.
+    """
     centres = grid.free_cell_centres()
     picks = centres[rng.integers(0, len(centres), 256)]
     poses = np.column_stack([picks, rng.uniform(-np.pi, np.pi, len(picks))])
-    default = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
-        sim.lidar.scan(0.0, poses[0])
-        count, started = 0, time.perf_counter()
-        while time.perf_counter() - started < min_seconds:
-            sim.lidar.scan(0.0, poses[count % len(poses)])
-            count += 1
-        return count / (time.perf_counter() - started)
-    finally:
-        numba.set_num_threads(default)
+    sim.lidar.scan(0.0, poses[0])
+    count, started = 0, time.perf_counter()
+    while time.perf_counter() - started < min_seconds:
+        sim.lidar.scan(0.0, poses[count % len(poses)])
+        count += 1
+    return count / (time.perf_counter() - started)
 
 
 def main(argv=None):
@@ -80,9 +78,7 @@ def main(argv=None):
         print(f"{name}: {factor:.0f}x real time")
         world = World(grid, world.segments)  # a fresh space for the next configuration, same walls
     sim = Simulator(grid, dataclasses.replace(SimConfig()), start_pose=args.start, world=world)
-    rng = np.random.default_rng(0)
-    for threads in (1, 2):
-        print(f"lidar alone, 1081 beams, {threads} thread(s): {scans_per_second(sim, grid, rng, threads):.0f} scans/s")
+    print(f"lidar alone, 1081 beams: {scans_per_second(sim, grid, np.random.default_rng(0)):.0f} scans/s")
     return 0
 
 

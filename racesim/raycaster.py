@@ -3,12 +3,12 @@
 The simulator's walls are line segments (the pymunk ``Segment`` shapes traced from the occupancy map), so the
 lidar intersects rays with those same segments, independently of the filter's grid ray casting.
 
-A :class:`SegmentRaycaster` indexes the segments once in a uniform grid of coarse cells (``cell_size`` metres; CSR
-layout: ``cell_start`` and ``cell_segments``). A ray walks the coarse cells it crosses in order (Amanatides-Woo)
-and tests only the segments listed in the current cell. A segment listed in several cells can be hit beyond the
-current cell, so a hit is accepted only when it lies no further than where the ray leaves the current cell;
-otherwise the walk goes on. Segments are registered in every cell they actually cross, the cell grown by a
-margin far above rounding error, so a hit on a cell boundary is found from either side.
+A :class:`SegmentRaycaster` indexes the segments once in a :class:`~racesim.segment_grid.SegmentGrid` and casts
+in two ways. :meth:`~SegmentRaycaster.cast` walks each ray through the coarse cells it crosses, in order
+(Amanatides-Woo), and tests only the segments listed in the current cell; a segment listed in several cells can be
+hit beyond the current cell, so a hit is accepted only when it lies no further than where the ray leaves the
+current cell, otherwise the walk goes on. :meth:`~SegmentRaycaster.sweep`, for a lidar's fan of evenly spaced
+beams from one pose, tests each segment within range against the beams of the angular interval it subtends.
 
 Hit rules, shared by the kernels and documented for tests that check them against a reference: a ray is
 ``origin + t (cos h, sin h)``, ``t >= 0``; a segment ``a + u (b - a)`` is closed and grown by
@@ -26,11 +26,10 @@ import math
 import numba
 import numpy as np
 
+from racesim.segment_grid import SegmentGrid
+
 SEGMENT_END_TOLERANCE = 1e-9
 """Growth of each segment at both ends, as a fraction of its length (see the module docstring)."""
-
-MAX_CELLS = 20_000_000
-"""Most coarse cells an index may have (160 MB of ``cell_start``), against a ``cell_size`` typed in cm."""
 
 PARALLEL_TOLERANCE = 1e-12
 """A ray and a segment closer than this to parallel (sine of the angle between them) count as parallel."""
@@ -39,11 +38,9 @@ LINE_TOLERANCE = 1e-9
 """A segment parallel to a ray lies on the ray's line when both its ends are this close to it, metres."""
 
 _END = SEGMENT_END_TOLERANCE
-_CELL_MARGIN = 1e-9
-"""How far each coarse cell is grown, as a fraction of ``cell_size``, when segments are registered in cells."""
 
 _BLOCK = 32
-"""Rays per block of neighbouring rays that the parallel kernels deal to the threads in turn."""
+"""Rays per block of neighbouring rays that the parallel kernel deals to the threads in turn."""
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -207,36 +204,6 @@ def _cast_rays(n_lanes, origins, headings, max_range, x0, y0, cell, nx, ny, cell
                 out[i] = t
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def _cast_poses(
-    n_lanes, poses, cos_beam, sin_beam, max_range, x0, y0, cell, nx, ny, cell_start, cell_data, circles, extra, out
-):
-    n_poses = poses.shape[0]
-    n_beams = cos_beam.shape[0]
-    cos_pose = np.empty(n_poses)
-    sin_pose = np.empty(n_poses)
-    for p in range(n_poses):
-        cos_pose[p] = math.cos(poses[p, 2])
-        sin_pose[p] = math.sin(poses[p, 2])
-    n = n_poses * n_beams
-    n_blocks = (n + _BLOCK - 1) // _BLOCK
-    for lane in numba.prange(n_lanes):  # blocks dealt to the threads as in _cast_rays
-        for block in range(lane, n_blocks, n_lanes):
-            for i in range(block * _BLOCK, min(n, (block + 1) * _BLOCK)):
-                p = i // n_beams
-                b = i - p * n_beams
-                px = poses[p, 0]
-                py = poses[p, 1]
-                # The direction of heading theta + angle by the angle-sum formulas, from cosines computed once.
-                c = cos_pose[p] * cos_beam[b] - sin_pose[p] * sin_beam[b]
-                s = sin_pose[p] * cos_beam[b] + cos_pose[p] * sin_beam[b]
-                t = _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_data)
-                t_obstacle = _hit_obstacles(px, py, c, s, circles, extra)
-                if t_obstacle < t and t_obstacle <= max_range:
-                    t = t_obstacle
-                out[p, b] = t
-
-
 @numba.njit(cache=True, inline="always")
 def _coarse_atan2(y, x):
     """``atan2(y, x)`` to within 1e-5 rad, several times faster: a degree-11 odd minimax polynomial for atan on
@@ -294,7 +261,7 @@ def _sweep(
     beams of the angular interval it subtends (see :meth:`SegmentRaycaster.sweep`)."""
     n = cos_beam.shape[0]
     two_pi = 2.0 * math.pi
-    # Beam directions in the world, and beam 0's, from the angle-sum formulas as in _cast_poses.
+    # Beam directions in the world, and beam 0's, from the angle-sum formulas (see SegmentRaycaster.sweep).
     beam_c = np.empty(n)
     beam_s = np.empty(n)
     for b in range(n):
@@ -348,49 +315,6 @@ def _sweep(
         out[b] = t if t <= max_range else math.inf
 
 
-@numba.njit(cache=True)
-def _crosses_box(ax, ay, bx, by, lo_x, lo_y, hi_x, hi_y):
-    """Whether segment ``a b`` meets the box, given that their bounding boxes overlap (separating axis test)."""
-    ex = bx - ax
-    ey = by - ay
-    # Signed side of each box corner with respect to the segment's line; all strictly on one side: no contact.
-    d0 = ex * (lo_y - ay) - ey * (lo_x - ax)
-    d1 = ex * (lo_y - ay) - ey * (hi_x - ax)
-    d2 = ex * (hi_y - ay) - ey * (lo_x - ax)
-    d3 = ex * (hi_y - ay) - ey * (hi_x - ax)
-    return not ((d0 > 0.0 and d1 > 0.0 and d2 > 0.0 and d3 > 0.0) or (d0 < 0.0 and d1 < 0.0 and d2 < 0.0 and d3 < 0.0))
-
-
-@numba.njit(cache=True)
-def _register(segments, x0, y0, cell, nx, ny, fill, cell_start, cell_segments):
-    """Count (``fill`` False) or list (``fill`` True) the cells each segment crosses, cells grown by a margin.
-
-    Counting adds into ``cell_start[cid + 1]``; listing writes into ``cell_segments`` at positions advanced in a
-    copy of ``cell_start``, so each cell lists its segments in increasing index order.
-    """
-    margin = _CELL_MARGIN * cell
-    cursor = cell_start[:-1].copy()
-    for m in range(segments.shape[0]):
-        ax, ay, bx, by = segments[m, 0], segments[m, 1], segments[m, 2], segments[m, 3]
-        i_lo = max(math.floor((min(ax, bx) - margin - x0) / cell), 0)
-        i_hi = min(math.floor((max(ax, bx) + margin - x0) / cell), nx - 1)
-        j_lo = max(math.floor((min(ay, by) - margin - y0) / cell), 0)
-        j_hi = min(math.floor((max(ay, by) + margin - y0) / cell), ny - 1)
-        for j in range(j_lo, j_hi + 1):
-            lo_y = y0 + j * cell - margin
-            hi_y = y0 + (j + 1) * cell + margin
-            for i in range(i_lo, i_hi + 1):
-                lo_x = x0 + i * cell - margin
-                hi_x = x0 + (i + 1) * cell + margin
-                if _crosses_box(ax, ay, bx, by, lo_x, lo_y, hi_x, hi_y):
-                    cid = j * nx + i
-                    if fill:
-                        cell_segments[cursor[cid]] = m
-                        cursor[cid] += 1
-                    else:
-                        cell_start[cid + 1] += 1
-
-
 def _as_array(value, columns, name):
     """A C-contiguous float64 ``(n, columns)`` array of finite values, ``(0, columns)`` for None."""
     if value is None:
@@ -406,7 +330,7 @@ def _as_array(value, columns, name):
 
 
 def _lanes():
-    """How many lanes the parallel kernels split rays into: numba's thread pool size.
+    """How many lanes the parallel kernel splits rays into: numba's thread pool size.
 
     An attribute read, where ``numba.get_num_threads()`` takes two locks (2 us, a tenth of a small scan). With
     fewer active threads than lanes, the lanes are shared out among the active threads.
@@ -437,68 +361,22 @@ class SegmentRaycaster:
     segments : ndarray, shape (M, 4)
         World line segments ``[x0, y0, x1, y1]``, metres. Zero-length segments are ignored.
     cell_size : float
-        Edge of the coarse cells of the acceleration grid, metres. About the length of a typical wall piece
-        is a good choice; the result does not depend on it.
+        Edge of the coarse cells of the segment grid, metres (see :class:`~racesim.segment_grid.SegmentGrid`);
+        the ranges do not depend on it.
 
     Attributes
     ----------
-    segments : ndarray, shape (M', 4)
-        The indexed segments (zero-length ones dropped), read-only.
-    cell_size : float
-        Metres.
-    grid_origin : tuple of float
-        World ``(x, y)`` of the grid's lower-left corner, metres.
-    grid_shape : tuple of int
-        ``(ny, nx)`` coarse cells; cell ``(i, j)`` has id ``j * nx + i``.
-    cell_start : ndarray of int64, shape (nx * ny + 1,)
-        Cell ``cid`` lists ``cell_segments[cell_start[cid]:cell_start[cid + 1]]``.
-    cell_segments : ndarray of int64, shape (K,)
-        Indices into :attr:`segments`.
+    grid : SegmentGrid
+        The segments, indexed by the cells they cross.
     """
 
     def __init__(self, segments, cell_size=0.5):
-        segments = np.ascontiguousarray(segments, dtype=np.float64)
-        if segments.ndim != 2 or segments.shape[1] != 4:
-            raise ValueError(f"segments must have shape (M, 4) [x0, y0, x1, y1], got {segments.shape}")
-        if not np.all(np.isfinite(segments)):
-            raise ValueError("segments must be finite")
-        if not (cell_size > 0.0 and math.isfinite(cell_size)):
-            raise ValueError(f"cell_size must be a positive finite number of metres, got {cell_size!r}")
-        keep = (segments[:, 0] != segments[:, 2]) | (segments[:, 1] != segments[:, 3])
-        segments = np.ascontiguousarray(segments[keep])
-        segments.setflags(write=False)
-        self.segments = segments
-        self.cell_size = float(cell_size)
-        if segments.shape[0]:
-            xs, ys = segments[:, 0::2], segments[:, 1::2]
-            lo = np.array([xs.min(), ys.min()]) - self.cell_size
-            hi = np.array([xs.max(), ys.max()]) + self.cell_size
-        else:
-            lo, hi = np.zeros(2), np.full(2, self.cell_size)
-        nx, ny = (int(n) for n in np.maximum(np.ceil((hi - lo) / self.cell_size), 1))
-        if nx * ny > MAX_CELLS:
-            raise ValueError(
-                f"cell_size {cell_size} m makes {nx} x {ny} coarse cells over the segments' extent, more than "
-                f"{MAX_CELLS}; choose a larger cell_size"
-            )
-        self.grid_origin = (float(lo[0]), float(lo[1]))
-        self.grid_shape = (ny, nx)
-        cell_start = np.zeros(nx * ny + 1, dtype=np.int64)
-        no_entries = np.empty(0, dtype=np.int64)
-        _register(segments, lo[0], lo[1], self.cell_size, nx, ny, False, cell_start, no_entries)
-        np.cumsum(cell_start, out=cell_start)
-        cell_segments = np.empty(cell_start[-1], dtype=np.int64)
-        _register(segments, lo[0], lo[1], self.cell_size, nx, ny, True, cell_start, cell_segments)
-        self.cell_start = cell_start
-        self.cell_segments = cell_segments
-        listed = segments[cell_segments]
-        self._cell_data = np.ascontiguousarray(
-            np.column_stack([listed[:, 0], listed[:, 1], listed[:, 2] - listed[:, 0], listed[:, 3] - listed[:, 1]])
-        ).reshape(-1, 4)
-        self._grid_args = (lo[0], lo[1], self.cell_size, nx, ny, self.cell_start, self._cell_data)
+        self.grid = SegmentGrid(segments, cell_size)
+        ny, nx = self.grid.shape
+        x0, y0 = self.grid.origin
+        self._walk_args = (x0, y0, self.grid.cell_size, nx, ny, self.grid.cell_start, self.grid.cell_data)
         self._no_circles = np.empty((0, 3), dtype=np.float64)
         self._no_segments = np.empty((0, 4), dtype=np.float64)
-        self._beam_cache = (np.empty(0), np.empty(0), np.empty(0))
         self._fan_cache = (None, None, None, None, None)
 
     def _obstacles(self, circles, extra_segments):
@@ -541,66 +419,7 @@ class SegmentRaycaster:
             origins,
             headings,
             _check_max_range(max_range),
-            *self._grid_args,
-            circles,
-            extra,
-            out,
-        )
-        return out
-
-    def scan(self, pose, angles, max_range, circles=None, extra_segments=None):
-        """Cast the beams of one sensor.
-
-        Parameters
-        ----------
-        pose : ndarray, shape (3,)
-            Sensor pose ``[x, y, theta]`` in the world, metres and radians.
-        angles : ndarray, shape (B,)
-            Beam angles relative to the sensor heading, radians.
-        max_range, circles, extra_segments
-            As in :meth:`cast`.
-
-        Returns
-        -------
-        ndarray of float64, shape (B,)
-            Metres, ``inf`` for no hit within ``max_range``.
-        """
-        poses = np.asarray(pose, dtype=np.float64).reshape(1, -1)
-        if poses.shape != (1, 3):
-            raise ValueError(f"pose must have shape (3,) [x, y, theta], got {np.shape(pose)}")
-        return self.scan_many(poses, angles, max_range, circles, extra_segments)[0]
-
-    def scan_many(self, poses, angles, max_range, circles=None, extra_segments=None):
-        """Cast the same beams from many sensor poses, in parallel over all rays.
-
-        Parameters
-        ----------
-        poses : ndarray, shape (N, 3)
-            Sensor poses in the world, metres and radians.
-        angles : ndarray, shape (B,)
-            Beam angles relative to each pose's heading, radians.
-        max_range, circles, extra_segments
-            As in :meth:`cast`.
-
-        Returns
-        -------
-        ndarray of float64, shape (N, B)
-            Metres, ``inf`` for no hit within ``max_range``.
-        """
-        poses = np.ascontiguousarray(poses, dtype=np.float64)
-        angles = np.ascontiguousarray(angles, dtype=np.float64)
-        if poses.ndim != 2 or poses.shape[1] != 3 or angles.ndim != 1:
-            raise ValueError(f"poses must be (N, 3) and angles (B,), got {poses.shape} and {angles.shape}")
-        circles, extra = self._obstacles(circles, extra_segments)
-        cos_beam, sin_beam = self._beam_directions(angles)
-        out = np.empty((poses.shape[0], angles.shape[0]), dtype=np.float64)
-        _cast_poses(
-            _lanes(),
-            poses,
-            cos_beam,
-            sin_beam,
-            _check_max_range(max_range),
-            *self._grid_args,
+            *self._walk_args,
             circles,
             extra,
             out,
@@ -608,11 +427,13 @@ class SegmentRaycaster:
         return out
 
     def sweep(self, pose, angles, max_range, circles=None, extra_segments=None):
-        """:meth:`scan` for a fan of evenly spaced beams (a lidar's), faster: segments are cast onto beams.
+        """Cast a fan of evenly spaced beams (a lidar's) from one pose: segments are cast onto the beams.
 
         Instead of walking each beam through the grid, every segment within ``max_range`` of the sensor is tested
         against the beams of the angular interval it subtends (one beam of slack at each end), so each beam meets
-        only the few segments in its direction. The hit test is the same as :meth:`scan`'s, so the ranges are too.
+        only the few segments in its direction. The hit test is the one of :meth:`cast`, and each beam's
+        direction is ``(cos theta cos a - sin theta sin a, sin theta cos a + cos theta sin a)`` for pose heading
+        ``theta`` and beam angle ``a``.
 
         Parameters
         ----------
@@ -633,7 +454,9 @@ class SegmentRaycaster:
             return np.full(cos_beam.size, np.nan)
         circles, extra = self._obstacles(circles, extra_segments)
         out = np.empty(cos_beam.size, dtype=np.float64)
-        lo_x, lo_y, cell, nx, ny, cell_start, _ = self._grid_args
+        grid = self.grid
+        lo_x, lo_y = grid.origin
+        ny, nx = grid.shape
         _sweep(
             x,
             y,
@@ -646,12 +469,12 @@ class SegmentRaycaster:
             _check_max_range(max_range),
             lo_x,
             lo_y,
-            cell,
+            grid.cell_size,
             nx,
             ny,
-            cell_start,
-            self.cell_segments,
-            self.segments,
+            grid.cell_start,
+            grid.cell_segments,
+            grid.segments,
             circles,
             extra,
             out,
@@ -659,7 +482,10 @@ class SegmentRaycaster:
         return out
 
     def _fan(self, angles):
-        """Cosines, sines, first angle and step of evenly spaced beam angles, checked and kept per angle array."""
+        """Cosines, sines, first angle and step of evenly spaced beam angles, checked and kept per angle array.
+
+        The cache is one tuple, replaced in one assignment, so a concurrent caller sees the old or the new one.
+        """
         cached = self._fan_cache
         if angles is cached[0]:
             return cached[1:]
@@ -670,25 +496,10 @@ class SegmentRaycaster:
         uneven = np.abs(np.diff(angles) - step).max() > 1e-9 * max(1.0, abs(step))
         if not step > 0 or uneven or step * (angles.size - 1) > 2 * math.pi + 1e-9:
             raise ValueError("angles must increase evenly and span at most 2 pi")
-        cos_beam, sin_beam = self._beam_directions(angles)
+        cos_beam, sin_beam = np.cos(angles), np.sin(angles)
         kept = angles if not angles.flags.writeable else angles.copy()
         self._fan_cache = (kept, cos_beam, sin_beam, float(angles[0]), float(step))
         return self._fan_cache[1:]
 
-    def _beam_directions(self, angles):
-        """Cosines and sines of the beam angles, kept from the previous call when the angles are the same."""
-        cached = self._beam_cache
-        # The same read-only array again (a lidar's own beams) needs no comparison of its values.
-        if angles is cached[0] or cached[0].tobytes() == angles.tobytes():
-            return cached[1], cached[2]
-        kept = angles if not angles.flags.writeable else angles.copy()
-        cached = (kept, np.cos(angles), np.sin(angles))
-        self._beam_cache = cached  # one assignment, so a concurrent caller sees the old or the new triple
-        return cached[1], cached[2]
-
     def __repr__(self):
-        ny, nx = self.grid_shape
-        return (
-            f"SegmentRaycaster({self.segments.shape[0]} segments, {nx}x{ny} cells of {self.cell_size} m, "
-            f"{self.cell_segments.size} cell entries)"
-        )
+        return f"SegmentRaycaster({self.grid!r})"

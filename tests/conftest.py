@@ -25,7 +25,7 @@ def box_room(inner_m=10.0, resolution=0.05, wall_cells=1, origin_yaw=0.0):
 
 @pytest.fixture(scope="session")
 def stata_map():
-    """The Stata basement map from ``$RACESIM_MAP_PATH`` (the CI script points it at ../shared/maps)."""
+    """The Stata basement map from ``$RACELAB_MAP_PATH`` (the CI script points it at ../shared/maps)."""
     try:
         return load_map("stata_basement")
     except MapNotFoundError as exc:

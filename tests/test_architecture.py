@@ -12,7 +12,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 FORBIDDEN_FOR_LOCALIZATION = {"racesim", "experiments", "pymunk", "gymnasium", "matplotlib", "rclpy"}
-ALLOWED_LOCALIZATION_IN_RACESIM = {"localization", "localization.map", "localization.geometry"}
+# The map's value type with the search path its loader finds maps on, and the SE(2) maths.
+ALLOWED_LOCALIZATION_IN_RACESIM = {
+    "localization",
+    "localization.map",
+    "localization.map_search",
+    "localization.geometry",
+}
 
 
 def submodules(package, exclude=()):

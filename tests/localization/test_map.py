@@ -12,7 +12,8 @@ import pytest
 import yaml
 from PIL import Image
 
-from localization.map import MapFileError, MapNotFoundError, OccupancyGrid, find_map
+from localization.map import MapFileError, OccupancyGrid
+from localization.map_search import MapNotFoundError, find_map
 
 OCC, FREE, UNK = 0, 254, 205  # gray values: black is occupied, near-white is free, 205 is just unknown
 O, F, U = 100, 0, -1  # the ROS occupancy values that occupancy_values() returns
@@ -488,11 +489,11 @@ def test_bad_yaml_field(tmp_path, fields, field):
 
 @pytest.fixture(scope="module")
 def stata_map():
-    """The Stata basement map, found on RACESIM_MAP_PATH (the CI script points it at the shared maps folder)."""
+    """The Stata basement map, found on RACELAB_MAP_PATH (the CI script points it at the shared maps folder)."""
     try:
         path = find_map("stata_basement")
     except MapNotFoundError as exc:
-        pytest.skip(f"stata_basement map not on the search path; set RACESIM_MAP_PATH to its folder ({exc})")
+        pytest.skip(f"stata_basement map not on the search path; set RACELAB_MAP_PATH to its folder ({exc})")
     return OccupancyGrid.from_yaml(path)
 
 

@@ -12,7 +12,7 @@ from racesim.lidar import Lidar, LidarConfig
 from racesim.messages import LaserScan
 from racesim.raycaster import SegmentRaycaster
 
-NOISE_FREE = {"sigma_hit": 0.0, "p_short": 0.0, "p_dropout": 0.0, "p_random": 0.0}
+NOISE_FREE = {"sigma_hit_m": 0.0, "p_short": 0.0, "p_dropout": 0.0, "p_random": 0.0}
 
 
 def square(half=5.0):
@@ -37,7 +37,13 @@ def test_default_config_is_the_ust_10lx():
     cfg = LidarConfig()
     assert (cfg.num_beams, cfg.rate_hz, cfg.range_min, cfg.range_max) == (1081, 40.0, 0.06, 10.0)
     assert cfg.field_of_view == pytest.approx(math.radians(270.0))
-    assert (cfg.offset_x, cfg.sigma_hit, cfg.p_short, cfg.p_dropout, cfg.p_random) == (0.275, 0.01, 0.005, 0.005, 0.002)
+    assert (cfg.offset_x, cfg.sigma_hit_m, cfg.p_short, cfg.p_dropout, cfg.p_random) == (
+        0.275,
+        0.01,
+        0.005,
+        0.005,
+        0.002,
+    )
     assert cfg.motion_skew is False and cfg.sweep_time == 0.025
     assert cfg.period == 0.025
 
@@ -68,7 +74,7 @@ def test_noise_free_scan_is_the_raycasters_ranges_as_float32():
     lidar = make_lidar(**NOISE_FREE)
     pose = np.array([1.0, -2.0, 0.4])
     scan = lidar.scan(0.0, pose)
-    expected = lidar.raycaster.scan(pose, lidar.angles, 10.0)
+    expected = lidar.raycaster.sweep(pose, lidar.angles, 10.0)
     assert scan.ranges.dtype == np.float32
     np.testing.assert_array_equal(scan.ranges, expected.astype(np.float32))
     assert np.all(np.isfinite(scan.ranges))  # a 10 m square: every beam hits a wall within 10 m
@@ -78,7 +84,7 @@ def test_noise_free_scan_is_the_raycasters_ranges_as_float32():
 
 def test_gaussian_noise_on_hits_has_zero_mean_and_sigma_hit_spread():
     sigma = 0.01
-    lidar = make_lidar(seed=1, **{**NOISE_FREE, "sigma_hit": sigma})
+    lidar = make_lidar(seed=1, **{**NOISE_FREE, "sigma_hit_m": sigma})
     pose = np.array([0.3, 0.2, 0.1])
     truth = lidar.true_ranges(pose)
     errors = np.concatenate([lidar.scan(0.0, pose).ranges - truth for _ in range(200)])
@@ -140,13 +146,13 @@ def test_error_modes_apply_in_order_dropout_random_short():
 def test_range_max_cut_gives_inf_and_too_close_gives_minus_inf():
     lidar = make_lidar(**{**NOISE_FREE, "range_max": 6.0})
     scan = lidar.scan(0.0, np.zeros(3))
-    truth = lidar.raycaster.scan(np.zeros(3), lidar.angles, 20.0)
+    truth = lidar.raycaster.sweep(np.zeros(3), lidar.angles, 20.0)
     np.testing.assert_array_equal(np.isposinf(scan.ranges), truth > 6.0)
     np.testing.assert_array_equal(scan.ranges[truth <= 6.0], truth[truth <= 6.0].astype(np.float32))
     # Walls just beyond range_max are cast (noise can bring them in); whatever happens to them, no finite value
     # above range_max comes out, short returns included.
     for p_short in (0.0, 0.5):
-        lidar = make_lidar(seed=7, **{**NOISE_FREE, "sigma_hit": 0.01, "p_short": p_short, "range_max": 4.99})
+        lidar = make_lidar(seed=7, **{**NOISE_FREE, "sigma_hit_m": 0.01, "p_short": p_short, "range_max": 4.99})
         ranges = np.concatenate([lidar.scan(0.0, np.zeros(3)).ranges for _ in range(20)])
         assert np.isfinite(ranges).any() and np.isposinf(ranges).any()
         assert np.all(np.isposinf(ranges) | (ranges <= np.float32(4.99)))
@@ -161,7 +167,7 @@ def test_range_max_cut_gives_inf_and_too_close_gives_minus_inf():
     assert np.all(np.isneginf(inside))
     # Noise near range_min gives -inf, never a finite value below it.
     lidar = make_lidar(seed=6, segments=np.vstack([square(), [[0.065, -1.0, 0.065, 1.0]]]), **NOISE_FREE)
-    lidar = Lidar(dataclasses.replace(lidar.config, sigma_hit=0.01), lidar.raycaster, np.random.default_rng(6))
+    lidar = Lidar(dataclasses.replace(lidar.config, sigma_hit_m=0.01), lidar.raycaster, np.random.default_rng(6))
     ranges = np.concatenate([lidar.scan(0.0, np.zeros(3)).ranges for _ in range(20)])
     assert np.isneginf(ranges).any()
     assert not np.any(np.isfinite(ranges) & (ranges < 0.06))
@@ -216,7 +222,7 @@ def test_spinning_skew_turns_beam_i_by_omega_times_its_time():
     t = np.arange(1081) * lidar.config.time_increment
     expected = lidar.raycaster.cast(np.tile(pose[:2], (1081, 1)), pose[2] + lidar.angles + omega * t, 10.0)
     np.testing.assert_allclose(ranges, expected, rtol=1e-6)
-    unskewed = lidar.raycaster.scan(pose, lidar.angles, 10.0)
+    unskewed = lidar.raycaster.sweep(pose, lidar.angles, 10.0)
     assert np.max(np.abs(ranges - unskewed)) > 0.1
 
 
@@ -262,7 +268,7 @@ def test_laser_pose_and_velocity_from_base_link():
         ("range_max", 31.0),
         ("range_max", math.inf),
         ("offset_x", math.nan),
-        ("sigma_hit", -0.01),
+        ("sigma_hit_m", -0.01),
         ("p_short", 1.5),
         ("p_dropout", -0.1),
         ("p_random", "0.1"),
@@ -277,9 +283,9 @@ def test_config_validation_names_the_field(field, value):
 
 
 def test_config_accepts_the_30m_limit_and_numpy_numbers():
-    cfg = LidarConfig(range_max=30.0, num_beams=np.int64(100), sigma_hit=np.float32(0.02))
+    cfg = LidarConfig(range_max=30.0, num_beams=np.int64(100), sigma_hit_m=np.float32(0.02))
     assert cfg.range_max == 30.0 and cfg.num_beams == 100 and type(cfg.num_beams) is int
-    assert type(cfg.sigma_hit) is float
+    assert type(cfg.sigma_hit_m) is float
 
 
 def test_bad_poses_and_velocities_are_refused():

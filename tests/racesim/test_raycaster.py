@@ -1,22 +1,28 @@
-"""Segment ray casting: analytic cases, a brute-force reference, and agreement with the filter's grid caster."""
+"""Segment ray casting: analytic cases, a brute-force reference, the grid-walk reference that the lidar's sweep is
+checked against bit for bit, and agreement with the filter's grid caster."""
 
 from __future__ import annotations
 
 import math
 
+import grid_walk_reference as walk
 import numpy as np
 import pytest
 
 from localization.map import load_map
 from localization.raycast import range_method
+from racesim.lidar import LidarConfig
 from racesim.raycaster import (
     LINE_TOLERANCE,
     PARALLEL_TOLERANCE,
     SEGMENT_END_TOLERANCE,
     SegmentRaycaster,
+    _coarse_atan2,
 )
+from racesim.world import wall_segments
 
-AXES = np.array([0.0, np.pi / 2, np.pi, -np.pi / 2])
+AXES = np.array([-np.pi / 2, 0.0, np.pi / 2, np.pi])
+"""The four axis directions, evenly spaced and increasing, as :meth:`SegmentRaycaster.sweep` takes beams."""
 
 
 def square(half=5.0):
@@ -66,15 +72,15 @@ def random_segments(rng, count, extent=10.0, max_length=6.0):
 
 def test_centre_of_a_10m_square_sees_each_wall_at_5m():
     caster = SegmentRaycaster(square(), cell_size=0.5)
-    ranges = caster.scan(np.zeros(3), AXES, max_range=20.0)
+    ranges = caster.sweep(np.zeros(3), AXES, max_range=20.0)
     np.testing.assert_allclose(ranges, 5.0, rtol=0, atol=1e-12)
     # Turned by 30 degrees, every beam meets its wall obliquely.
     angle = math.radians(30.0)
-    ranges = caster.scan(np.array([0.0, 0.0, angle]), AXES, max_range=20.0)
+    ranges = caster.sweep(np.array([0.0, 0.0, angle]), AXES, max_range=20.0)
     np.testing.assert_allclose(ranges, 5.0 / math.cos(angle), rtol=0, atol=1e-12)
     # From an off-centre point the four walls are at different distances.
-    ranges = caster.scan(np.array([1.0, -2.0, 0.0]), AXES, max_range=20.0)
-    np.testing.assert_allclose(ranges, [4.0, 7.0, 6.0, 3.0], rtol=0, atol=1e-12)
+    ranges = caster.sweep(np.array([1.0, -2.0, 0.0]), AXES, max_range=20.0)
+    np.testing.assert_allclose(ranges, [3.0, 4.0, 7.0, 6.0], rtol=0, atol=1e-12)
 
 
 def test_cast_takes_one_origin_per_ray():
@@ -99,9 +105,9 @@ def test_rays_exactly_along_a_wall_line_hit_its_nearest_point():
 
 def test_rays_through_corners_and_joints_do_not_slip_between_segments():
     caster = SegmentRaycaster(square(), cell_size=0.5)
-    diagonals = np.array([np.pi / 4, 3 * np.pi / 4, -3 * np.pi / 4, -np.pi / 4])
+    diagonals = np.array([-3 * np.pi / 4, -np.pi / 4, np.pi / 4, 3 * np.pi / 4])
     corner = 5.0 * math.sqrt(2.0)
-    np.testing.assert_allclose(caster.scan(np.zeros(3), diagonals, 20.0), corner, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(caster.sweep(np.zeros(3), diagonals, 20.0), corner, rtol=0, atol=1e-12)
     # Nudged by a few ulps either way, the rays still land on one of the two walls at the corner.
     nudges = np.array([-4e-16, -1e-16, 0.0, 1e-16, 4e-16])
     headings = (diagonals[:, None] + nudges).ravel()
@@ -110,8 +116,9 @@ def test_rays_through_corners_and_joints_do_not_slip_between_segments():
     # A wall split in two pieces that meet where the beam lands.
     split = np.array([[-5.0, 5.0, 0.0, 5.0], [0.0, 5.0, 5.0, 5.0], [0.3, -1.0, 0.3, 1.0]])
     pieces = SegmentRaycaster(split, cell_size=0.5)
-    assert pieces.scan(np.zeros(3), np.array([np.pi / 2]), 20.0)[0] == pytest.approx(5.0, abs=1e-12)
-    assert pieces.scan(np.array([0.3, 0.0, 0.0]), np.array([np.pi / 2]), 20.0)[0] == 0.0  # starts on a segment
+    up = np.array([np.pi / 2])
+    assert pieces.cast(np.zeros((1, 2)), up, 20.0)[0] == pytest.approx(5.0, abs=1e-12)
+    assert pieces.cast(np.array([[0.3, 0.0]]), up, 20.0)[0] == 0.0  # starts on a segment
 
 
 def test_rays_aimed_at_the_shared_end_of_two_segments_always_hit_it():
@@ -151,37 +158,41 @@ def test_circle_obstacles():
     assert ranges[3] == pytest.approx(math.sqrt(3.0**2 - 0.5**2), abs=1e-4)
     assert ranges[4] == pytest.approx(5.0 / math.cos(headings[4]), abs=1e-12)
     # From inside the circle every ray returns 0.
-    inside = caster.scan(np.array([3.2, 0.1, 0.0]), AXES, 20.0, circles=circles)
+    inside = caster.sweep(np.array([3.2, 0.1, 0.0]), AXES, 20.0, circles=circles)
     assert inside.tolist() == [0.0, 0.0, 0.0, 0.0]
     # A circle behind a wall is not seen, and one beyond max_range gives inf.
     far = np.array([[7.0, 0.0, 0.5]])
-    assert caster.scan(np.zeros(3), np.array([0.0]), 20.0, circles=far)[0] == pytest.approx(5.0, abs=1e-12)
+    east = np.zeros((1, 2)), np.array([0.0])
+    assert caster.cast(*east, 20.0, circles=far)[0] == pytest.approx(5.0, abs=1e-12)
     open_space = SegmentRaycaster(np.empty((0, 4)))
-    assert open_space.scan(np.zeros(3), np.array([0.0]), 6.0, circles=far)[0] == np.inf
-    assert open_space.scan(np.zeros(3), np.array([0.0]), 7.0, circles=far)[0] == pytest.approx(6.5, abs=1e-12)
+    assert open_space.cast(*east, 6.0, circles=far)[0] == np.inf
+    assert open_space.cast(*east, 7.0, circles=far)[0] == pytest.approx(6.5, abs=1e-12)
+    assert open_space.sweep(np.zeros(3), AXES, 7.0, circles=far).tolist() == [np.inf, 6.5, np.inf, np.inf]
 
 
 def test_a_box_obstacle_given_as_four_edges():
     caster = SegmentRaycaster(square(), cell_size=0.5)
     box = box_edges(2.0, -0.5, 3.0, 0.5)
-    ranges = caster.scan(np.zeros(3), AXES, 20.0, extra_segments=box)
-    np.testing.assert_allclose(ranges, [2.0, 5.0, 5.0, 5.0], rtol=0, atol=1e-12)
+    ranges = caster.sweep(np.zeros(3), AXES, 20.0, extra_segments=box)
+    np.testing.assert_allclose(ranges, [5.0, 2.0, 5.0, 5.0], rtol=0, atol=1e-12)
     # From above, the beam meets the box's top face; from its own line, the box's corner.
     above = caster.cast(np.array([[2.5, 3.0], [0.0, 0.5]]), np.array([-np.pi / 2, 0.0]), 20.0, extra_segments=box)
     np.testing.assert_allclose(above, [2.5, 2.0], rtol=0, atol=1e-12)
-    both = caster.scan(np.zeros(3), AXES, 20.0, circles=[[0.0, 2.0, 1.0]], extra_segments=box)
-    np.testing.assert_allclose(both, [2.0, 1.0, 5.0, 5.0], rtol=0, atol=1e-12)
+    both = caster.sweep(np.zeros(3), AXES, 20.0, circles=[[0.0, 2.0, 1.0]], extra_segments=box)
+    np.testing.assert_allclose(both, [5.0, 2.0, 1.0, 5.0], rtol=0, atol=1e-12)
 
 
 def test_max_range_gives_inf_beyond_and_keeps_hits_at_it():
     caster = SegmentRaycaster(square(), cell_size=0.5)
-    assert caster.scan(np.zeros(3), AXES, max_range=5.0).tolist() == [5.0, 5.0, 5.0, 5.0]
-    assert caster.scan(np.zeros(3), AXES, max_range=4.999).tolist() == [np.inf] * 4
-    mixed = caster.scan(np.array([1.0, -2.0, 0.0]), AXES, max_range=4.5)
-    assert mixed.tolist() == pytest.approx([4.0, np.inf, np.inf, 3.0])
+    assert caster.sweep(np.zeros(3), AXES, max_range=5.0).tolist() == [5.0, 5.0, 5.0, 5.0]
+    assert caster.sweep(np.zeros(3), AXES, max_range=4.999).tolist() == [np.inf] * 4
+    mixed = caster.sweep(np.array([1.0, -2.0, 0.0]), AXES, max_range=4.5)
+    assert mixed.tolist() == pytest.approx([3.0, 4.0, np.inf, np.inf])
     # Leaving the indexed area without a hit is inf too, whatever max_range.
     one_wall = SegmentRaycaster(np.array([[1.0, -1.0, 1.0, 1.0]]), cell_size=0.5)
-    assert one_wall.scan(np.zeros(3), np.array([0.0, np.pi]), 1e6).tolist() == [1.0, np.inf]
+    both_ways = np.array([0.0, np.pi])
+    assert one_wall.sweep(np.zeros(3), both_ways, 1e6).tolist() == [1.0, np.inf]
+    assert one_wall.cast(np.zeros((2, 2)), both_ways, 1e6).tolist() == [1.0, np.inf]
 
 
 @pytest.mark.parametrize("cell_size", [0.1, 0.5, 1.3, 50.0])
@@ -195,13 +206,13 @@ def test_agrees_with_the_brute_force_reference_on_random_rays(cell_size):
     expected = brute_force(origins, headings, segments, max_range=8.0)
     assert 0.5 < np.isfinite(expected).mean() < 0.99  # both hits and misses are tested
     np.testing.assert_allclose(caster.cast(origins, headings, 8.0), expected, rtol=0, atol=1e-9)
-    # scan_many and scan build the same headings from poses and beam angles.
+    # The grid-walk reference of the sweep casts the beams of poses the same way.
     poses = np.column_stack([origins[:40], headings[:40]])
     angles = np.linspace(-2.0, 2.0, 101)
     rays = (poses[:, None, 2] + angles).ravel()
     expected = brute_force(np.repeat(origins[:40], angles.size, axis=0), rays, segments, 8.0).reshape(40, -1)
-    np.testing.assert_allclose(caster.scan_many(poses, angles, 8.0), expected, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(caster.scan(poses[3], angles, 8.0), expected[3], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(walk.scan_many(caster, poses, angles, 8.0), expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(walk.scan(caster, poses[3], angles, 8.0), expected[3], rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("cell_size", [1.0, 0.5, 2.0])
@@ -267,7 +278,7 @@ def grid_boundary_segments(grid, merge=True):
 @pytest.mark.parametrize(
     ("span", "beams"), [(math.radians(270.0), 1081), (2 * math.pi, 720), (0.3, 11), (math.radians(359.0), 2)]
 )
-def test_sweep_equals_scan_bit_for_bit(span, beams):
+def test_sweep_equals_the_grid_walk_bit_for_bit(span, beams):
     rng = np.random.default_rng(17)
     segments = random_segments(rng, 400, extent=12.0)
     caster = SegmentRaycaster(segments, cell_size=0.5)
@@ -275,9 +286,9 @@ def test_sweep_equals_scan_bit_for_bit(span, beams):
     circles, boxes = np.array([[1.0, 2.0, 0.4]]), box_edges(-3.0, -1.0, -2.5, 0.0)
     checked = 0
     for pose in np.column_stack([rng.uniform(-14.0, 14.0, (60, 2)), rng.uniform(-4.0, 4.0, 60)]):
-        expected = caster.scan(pose, angles, 9.0)
+        expected = walk.scan(caster, pose, angles, 9.0)
         np.testing.assert_array_equal(caster.sweep(pose, angles, 9.0), expected)
-        with_obstacles = caster.scan(pose, angles, 9.0, circles, boxes)
+        with_obstacles = walk.scan(caster, pose, angles, 9.0, circles, boxes)
         np.testing.assert_array_equal(caster.sweep(pose, angles, 9.0, circles, boxes), with_obstacles)
         checked += np.isfinite(expected).sum()
     assert checked > 0.3 * 60 * beams  # mostly hits, some misses
@@ -287,9 +298,7 @@ def test_sweep_from_on_a_segment_and_along_walls():
     caster = SegmentRaycaster(square(), cell_size=0.5)
     angles = np.linspace(-np.pi, np.pi, 9)[:-1]  # the four axes and the diagonals
     for pose in ([0.0, 0.0, 0.0], [5.0, 0.0, 0.3], [5.0, 5.0, np.pi], [0.0, -5.0, np.pi / 2]):
-        np.testing.assert_array_equal(
-            caster.sweep(np.array(pose), angles, 20.0), caster.scan(np.array(pose), angles, 20.0)
-        )
+        np.testing.assert_array_equal(caster.sweep(np.array(pose), angles, 20.0), walk.scan(caster, pose, angles, 20.0))
     axes = np.array([-np.pi / 2, 0.0, np.pi / 2, np.pi])
     np.testing.assert_allclose(caster.sweep(np.zeros(3), axes, 20.0), [5.0, 5.0, 5.0, 5.0], rtol=0, atol=1e-12)
 
@@ -299,6 +308,17 @@ def test_sweep_refuses_uneven_beams():
     with pytest.raises(ValueError, match="increase evenly"):
         caster.sweep(np.zeros(3), np.array([0.5, 0.0]), 10.0)
     assert np.all(np.isnan(caster.sweep(np.array([np.nan, 0.0, 0.0]), np.array([0.0, 0.1]), 10.0)))
+
+
+def test_sweep_equals_the_grid_walk_bit_for_bit_on_the_stata_walls(stata_map):
+    """The lidar's own beams from random free poses of the Stata basement, on the walls the simulator traces."""
+    caster = SegmentRaycaster(wall_segments(stata_map))
+    config = LidarConfig()
+    angles = config.angle_min + config.angle_increment * np.arange(config.num_beams)
+    poses = stata_map.sample_free_poses(100, np.random.default_rng(23))
+    expected = walk.scan_many(caster, poses, angles, config.range_max)
+    np.testing.assert_array_equal(np.stack([caster.sweep(pose, angles, config.range_max) for pose in poses]), expected)
+    assert 0.5 < np.isfinite(expected).mean() < 0.999  # hallways: mostly walls within 10 m, some open beams
 
 
 @pytest.fixture(scope="module")
@@ -314,7 +334,7 @@ def test_walls_from_the_project_map_agree_with_the_grid_caster(basement_loop, me
     poses = grid.sample_free_poses(12, np.random.default_rng(11))
     angles = np.linspace(-3 * np.pi / 4, 3 * np.pi / 4, 1081)
     expected = range_method(grid, "exact", max_range=10.0).ranges(poses, angles)
-    ranges = caster.scan_many(poses, angles, 10.0)
+    ranges = np.stack([caster.sweep(pose, angles, 10.0) for pose in poses])
     grid_hit = expected < 10.0 - 1e-9
     # Where the grid caster hits a cell edge the segments are hit at the same distance, and only there.
     assert grid_hit.mean() > 0.5
@@ -332,51 +352,29 @@ def test_merged_wall_runs_are_far_fewer_segments_for_the_same_walls(basement_loo
     np.testing.assert_allclose(single_length, basement_loop.resolution, rtol=1e-9)
 
 
-def test_cell_index_lists_a_segment_in_the_cells_it_crosses_not_its_bounding_box():
-    segments = np.array([[0.13, 0.37, 3.71, 2.29], [1.0, 1.0, 1.0, 1.0]])
-    caster = SegmentRaycaster(segments, cell_size=0.5)
-    assert caster.segments.shape == (1, 4)  # the zero-length segment is dropped
-    ny, nx = caster.grid_shape
-    assert caster.cell_start.shape == (nx * ny + 1,) and caster.cell_start[-1] == caster.cell_segments.size
-    listed = {int(cid) for cid in np.nonzero(np.diff(caster.cell_start))[0]}
-    # The cells holding densely spaced points along the segment, or touching them (the grid's origin puts the
-    # segment's ends on cell boundaries, where the cells on both sides list it).
-    points = segments[0, :2] + np.linspace(0.0, 1.0, 100_001)[:, None] * (segments[0, 2:] - segments[0, :2])
-    nudges = np.array([[0.0, 0.0], [1e-7, 1e-7], [1e-7, -1e-7], [-1e-7, 1e-7], [-1e-7, -1e-7]])
-    nudged = (points[:, None, :] + nudges).reshape(-1, 2)
-    cells = np.floor((nudged - caster.grid_origin) / caster.cell_size).astype(int)
-    crossed = {int(j * nx + i) for i, j in np.unique(cells, axis=0)}
-    assert listed == crossed
-    assert len(crossed) < 8 * 4  # its bounding box spans 8 x 4 cells
-
-
 def test_nan_rays_give_nan_and_bad_input_is_refused():
     caster = SegmentRaycaster(square(), cell_size=0.5)
     ranges = caster.cast(np.array([[np.nan, 0.0], [0.0, 0.0]]), np.array([0.0, np.nan]), 10.0)
     assert np.isnan(ranges).all()
     with pytest.raises(ValueError, match="segments"):
         SegmentRaycaster(np.zeros((3, 3)))
-    with pytest.raises(ValueError, match="segments"):
-        SegmentRaycaster([[0.0, 0.0, np.inf, 1.0]])
     with pytest.raises(ValueError, match="cell_size"):
         SegmentRaycaster(square(), cell_size=0.0)
-    with pytest.raises(ValueError, match="cell_size"):
-        SegmentRaycaster(square(), cell_size=1e-4)  # 10^10 cells
     with pytest.raises(ValueError, match="max_range"):
-        caster.scan(np.zeros(3), AXES, max_range=np.inf)
+        caster.sweep(np.zeros(3), AXES, max_range=np.inf)
+    with pytest.raises(ValueError, match="max_range"):
+        caster.cast(np.zeros((1, 2)), np.zeros(1), max_range=0.0)
     with pytest.raises(ValueError, match="pose"):
-        caster.scan(np.zeros(2), AXES, 5.0)
+        caster.sweep(np.zeros(2), AXES, 5.0)
     with pytest.raises(ValueError, match="origins"):
         caster.cast(np.zeros((3, 2)), np.zeros(2), 5.0)
     with pytest.raises(ValueError, match="circles"):
-        caster.scan(np.zeros(3), AXES, 5.0, circles=[[0.0, 0.0, -1.0]])
+        caster.sweep(np.zeros(3), AXES, 5.0, circles=[[0.0, 0.0, -1.0]])
     with pytest.raises(ValueError, match="extra_segments"):
-        caster.scan(np.zeros(3), AXES, 5.0, extra_segments=[[0.0, 0.0, 1.0]])
+        caster.sweep(np.zeros(3), AXES, 5.0, extra_segments=[[0.0, 0.0, 1.0]])
 
 
 def test_the_coarse_atan2_that_picks_a_segments_beams_is_within_1e5_rad():
-    from racesim.raycaster import _coarse_atan2
-
     angles = np.linspace(-np.pi, np.pi, 2001)
     for radius in (1e-3, 1.0, 40.0):
         for angle in angles:

@@ -20,6 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float32
 
+from localization.ros.bench.synthetic_car import timeline
 from localization.ros.conversions import (
     covariance_to_ros,
     odometry_msg,
@@ -31,7 +32,6 @@ from localization.ros.conversions import (
 from localization.ros.map_messages import grid_to_msg
 from localization.ros.node import MAP_QOS, ParticleFilterNode
 from localization.ros.scan_messages import scan_to_msg
-from localization.ros.synthetic import timeline
 
 T0 = 1000.0  # epoch of the synthetic runs' stamps, s
 RVIZ_COVARIANCE = np.diag([0.25, 0.25, 0.0685])  # what RViz's "2D Pose Estimate" sends

@@ -12,10 +12,10 @@ pytest.importorskip("rclpy", reason="rclpy is not installed (python3 tasks.py in
 from geometry_msgs.msg import PoseWithCovarianceStamped
 
 from localization.map import load_map
+from localization.ros.bench.synthetic_car import SyntheticCar
 from localization.ros.conversions import covariance_to_ros, pose_to_msg, seconds_to_stamp
 from localization.ros.map_messages import grid_to_msg
 from localization.ros.scan_messages import scan_to_msg
-from localization.ros.synthetic import SyntheticCar
 
 from .harness import T0, all_finite
 

@@ -10,8 +10,8 @@ pytest.importorskip("rclpy", reason="rclpy is not installed (python3 tasks.py in
 from rosgraph_msgs.msg import Clock
 
 from localization.map import OccupancyGrid, load_map
+from localization.ros.bench.synthetic_car import SyntheticCar
 from localization.ros.conversions import seconds_to_stamp, stamp_to_seconds
-from localization.ros.synthetic import SyntheticCar
 
 from .harness import T0
 

@@ -12,12 +12,12 @@ pytest.importorskip("rclpy", reason="rclpy is not installed (python3 tasks.py in
 
 from localization.geometry import compose, wrap_angle
 from localization.map import load_map
+from localization.ros.bench.synthetic_car import SyntheticCar
 from localization.ros.conversions import (
     covariance_from_ros,
     pose_from_msg,
     stamp_to_seconds,
 )
-from localization.ros.synthetic import SyntheticCar
 
 from .harness import T0, all_finite, transform_to_pose
 

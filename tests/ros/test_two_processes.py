@@ -15,7 +15,7 @@ pytest.importorskip("rclpy", reason="rclpy is not installed (python3 tasks.py in
 from rcl_interfaces.msg import Log
 
 from localization.map import load_map
-from localization.ros.synthetic import SyntheticCar
+from localization.ros.bench.synthetic_car import SyntheticCar
 
 START = np.array([5.0, 0.0, 0.0])
 
@@ -61,4 +61,4 @@ def test_a_bad_parameter_stops_the_process_with_an_error_naming_it(params_file):
     process = start_node(params_file, "-p", "num_particles:=0")
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 1
-    assert "num_particles: expected a positive integer, got 0" in output
+    assert "num_particles: expected a value >= 1 particles, got 0" in output

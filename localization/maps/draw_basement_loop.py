@@ -24,15 +24,18 @@ corners are chamfered so the car (0.58 m x 0.31 m, turning radius ~0.9 m) can
 drive the loop. As in a SLAM map, free space is white (254), a 3 px black
 wall line (0) borders it and everything behind the walls is unknown grey (205).
 
-Rerun with ``python maps/draw_basement_loop.py``: it checks that the waypoint
-path keeps 0.6 m from walls and unknown cells, rewrites ``basement_loop.png``
-and ``basement_loop.yaml`` (ROS map_server format) next to this file and
-prints a short summary. The output is deterministic.
+Rerun with ``python -m localization.maps.draw_basement_loop``: it checks that
+the waypoint path keeps 0.6 m from walls and unknown cells, rewrites
+``basement_loop.png`` and ``basement_loop.yaml`` (ROS map_server format) next
+to this file and prints a short summary. The output is deterministic.
 """
+
+from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 from PIL import Image
 
 RESOLUTION_M = 0.05
@@ -81,7 +84,7 @@ ALCOVES_M = [
 ]
 
 
-def _unit(vector):
+def _unit(vector: np.ndarray) -> np.ndarray:
     """Return ``vector`` scaled to length 1."""
     return vector / np.hypot(*vector)
 
@@ -102,7 +105,7 @@ class Canvas:
         Cell size, metres.
     """
 
-    def __init__(self, origin, size_px, resolution):
+    def __init__(self, origin: tuple[float, float], size_px: tuple[int, int], resolution: float) -> None:
         width, height = size_px
         self.origin = origin
         self.resolution = resolution
@@ -111,7 +114,7 @@ class Canvas:
         self.free = np.zeros((height, width), dtype=bool)
         self.pillars = np.zeros((height, width), dtype=bool)
 
-    def rectangle_mask(self, x0, y0, x1, y1):
+    def rectangle_mask(self, x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
         """Return the mask of cells whose centres lie in an axis-aligned rectangle.
 
         Parameters
@@ -128,11 +131,11 @@ class Canvas:
         in_y = (self.y >= y0) & (self.y <= y1)
         return in_y[:, None] & in_x[None, :]
 
-    def carve_rectangle(self, x0, y0, x1, y1):
+    def carve_rectangle(self, x0: float, y0: float, x1: float, y1: float) -> None:
         """Mark an axis-aligned rectangle (corners in metres) as free."""
         self.free |= self.rectangle_mask(x0, y0, x1, y1)
 
-    def carve_polygon(self, points):
+    def carve_polygon(self, points: npt.ArrayLike) -> None:
         """Mark a convex polygon as free.
 
         Parameters
@@ -149,7 +152,7 @@ class Canvas:
             right = right & (cross <= 0)
         self.free |= left | right
 
-    def carve_segment(self, a, b, width, extend=0.0):
+    def carve_segment(self, a: npt.ArrayLike, b: npt.ArrayLike, width: float, extend: float = 0.0) -> None:
         """Mark a straight corridor centred on the segment a-b as free.
 
         Parameters
@@ -168,7 +171,7 @@ class Canvas:
         a, b = a - extend * direction, b + extend * direction
         self.carve_polygon([a + side, a - side, b - side, b + side])
 
-    def chamfer_corner(self, a, v, b, width, size):
+    def chamfer_corner(self, a: npt.ArrayLike, v: npt.ArrayLike, b: npt.ArrayLike, width: float, size: float) -> None:
         """Cut off the inner corner where the corridors a-v and v-b meet.
 
         Parameters
@@ -191,7 +194,7 @@ class Canvas:
         corner = v + turn * width / 2 * (n1 + n2) / (1 + n1 @ n2)
         self.carve_polygon([corner, corner - size * d1, corner + size * d2])
 
-    def add_pillar(self, x, y, size, passage):
+    def add_pillar(self, x: float, y: float, size: float, passage: float) -> None:
         """Place a solid square pillar in free space.
 
         Parameters
@@ -215,7 +218,7 @@ class Canvas:
         self.free &= ~pillar
         self.pillars |= pillar
 
-    def to_image(self, wall_px):
+    def to_image(self, wall_px: int) -> np.ndarray:
         """Render the grid as a map_server image.
 
         Parameters
@@ -242,7 +245,7 @@ class Canvas:
         return np.flipud(image)
 
 
-def draw_basement():
+def draw_basement() -> tuple[Canvas, list[str]]:
     """Draw the basement map.
 
     Returns
@@ -287,7 +290,7 @@ def draw_basement():
     return canvas, features
 
 
-def path_clearance(canvas, waypoints):
+def path_clearance(canvas: Canvas, waypoints: list[tuple[float, float]]) -> float:
     """Return the clearance of the closed waypoint path.
 
     Parameters
@@ -314,7 +317,7 @@ def path_clearance(canvas, waypoints):
     return nearest - canvas.resolution / 2
 
 
-def main():
+def main() -> None:
     """Draw the map, check the waypoint path, write the PNG and YAML, print a summary."""
     canvas, features = draw_basement()
     clearance = path_clearance(canvas, LOOP_WAYPOINTS_M)

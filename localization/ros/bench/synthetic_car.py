@@ -7,17 +7,22 @@ UST-10LX's 1081 beams and 270 degrees, with Gaussian range noise from an explici
 return within ``max_range`` reads +inf (REP 117). The odometry pose is the dead reckoning a VESC would report:
 the true pose relative to the start (the odom frame sits at ``start`` in the map).
 
-Used by the ROS tests and by ``python -m localization.ros.bench``; numpy only.
+The car that ``python -m localization.ros.bench`` plays, and that the ROS tests drive; numpy only.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from localization.geometry import compose, integrate_twist, relative
 from localization.raycast import range_method
+
+if TYPE_CHECKING:
+    from localization.map import OccupancyGrid
 
 HOKUYO_BEAMS = 1081
 HOKUYO_FIELD_OF_VIEW_RAD = math.radians(270.0)
@@ -52,7 +57,16 @@ class SyntheticCar:
         radians.
     """
 
-    def __init__(self, grid, start, speed, yaw_rate=0.0, lidar_offset_x=0.275, range_noise_std=0.01, rng=None):
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        start: npt.ArrayLike,
+        speed: float,
+        yaw_rate: float = 0.0,
+        lidar_offset_x: float = 0.275,
+        range_noise_std: float = 0.01,
+        rng: np.random.Generator | None = None,
+    ) -> None:
         if range_noise_std > 0 and rng is None:
             raise ValueError("range noise needs an explicit numpy Generator (rng)")
         self.grid = grid
@@ -67,28 +81,29 @@ class SyntheticCar:
         self._caster = range_method(grid, "exact", max_range=HOKUYO_MAX_RANGE_M)
 
     @property
-    def twist(self):
+    def twist(self) -> tuple[float, float, float]:
         """The body-frame twist ``(vx, vy, omega)``: m/s, m/s, rad/s."""
         return (self.speed, 0.0, self.yaw_rate)
 
-    def pose(self, t):
+    def pose(self, t: float) -> np.ndarray:
         """True base_link pose ``[x, y, yaw]`` in the map at ``t`` seconds after the start."""
         return compose(self.start, integrate_twist(self.speed, 0.0, self.yaw_rate, float(t)))
 
-    def odometry_pose(self, t):
+    def odometry_pose(self, t: float) -> np.ndarray:
         """The VESC's dead-reckoned pose ``[x, y, yaw]`` in the odom frame (the start) at ``t``."""
         return relative(self.start, self.pose(t))
 
-    def scan(self, t):
+    def scan(self, t: float) -> np.ndarray:
         """The ranges ``(1081,)`` float32 of the scan at ``t``, metres; +inf where nothing is within range."""
         lidar = compose(self.pose(t), [self.lidar_offset_x, 0.0, 0.0])
         ranges = self._caster.ranges(lidar, self.angles)[0]
         no_return = ranges >= HOKUYO_MAX_RANGE_M
         if self.range_noise_std > 0:
-            ranges = ranges + self.rng.normal(0.0, self.range_noise_std, ranges.size)
+            rng = cast(np.random.Generator, self.rng)  # required with noise, checked in __init__
+            ranges = ranges + rng.normal(0.0, self.range_noise_std, ranges.size)
         return np.where(no_return, np.inf, np.maximum(ranges, 0.0)).astype(np.float32)
 
-    def check_path(self, duration, step=0.05):
+    def check_path(self, duration: float, step: float = 0.05) -> None:
         """Raise ValueError unless base_link stays on free cells for ``duration`` seconds (sampled every ``step``)."""
         times = np.arange(0.0, duration + step, step)
         poses = np.array([self.pose(t) for t in times])
@@ -98,7 +113,7 @@ class SyntheticCar:
             raise ValueError(f"the path leaves free space at t = {t:.2f} s, pose {poses[np.argmin(free)]}")
 
 
-def timeline(duration, scan_hz=40.0, odometry_hz=50.0):
+def timeline(duration: float, scan_hz: float = 40.0, odometry_hz: float = 50.0) -> list[tuple[float, str]]:
     """Sensor events of a run, in time order.
 
     Parameters
