@@ -1,7 +1,7 @@
 """Set up the project's virtual environment and run its main job or its test suite.
 
     python3 tasks.py run     # set up .venv, run the default experiment on the project's own map, draw its figures
-    python3 tasks.py test    # set up .venv, lint with ruff, run the whole pytest suite
+    python3 tasks.py test    # set up .venv, ruff, mypy on localization, then the whole pytest suite
 
 The environment is created at ``.venv`` with the interpreter that runs this script (Python 3.10 or newer) and
 reinstalled only when ``pyproject.toml`` or ``requirements/ros.txt`` changes. Extra arguments after the command
@@ -62,6 +62,7 @@ def main_job(extra):
 def test_suite(extra):
     run(BIN / "ruff", "check", ".")
     run(BIN / "ruff", "format", "--check", ".")
+    run(BIN / "mypy")  # the files and the settings come from pyproject.toml
     run(PYTHON, "-m", "pytest", *extra)
 
 

@@ -24,7 +24,6 @@ are NaN and the error metrics are absent.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -37,7 +36,9 @@ from experiments.runner import (
     EpisodeListener,
     EpisodeRecord,
     decimate_particles,
+    nanoseconds,
     run_episode,
+    warning_entry,
 )
 from experiments.scenario import Recording
 from experiments.timeseries import TIMESERIES_COLUMNS, timeseries_row
@@ -48,8 +49,8 @@ from localization.geometry import (
     quaternion_to_yaw,
     yaw_to_quaternion,
 )
-from localization.odometry import TwistIntegrator
-from localization.particle_filter import ParticleFilter
+from localization.pipeline import Localizer, PipelineWarning
+from localization.scan_geometry import ScanAngleCache, ScanGeometryError
 
 REFERENCE_MAX_AGE_S = 0.1
 """A reference pose older than this at a scan does not count as the truth for that scan."""
@@ -72,11 +73,6 @@ def _typestore():
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_HUMBLE)
-
-
-def nanoseconds(stamp):
-    """Seconds to integer nanoseconds."""
-    return round(float(stamp) * 1e9)
 
 
 class _Messages:
@@ -160,11 +156,11 @@ class _BagRecorder(EpisodeListener):
         _, msgtype = TOPICS[key]
         self.writer.write(self.connections[key], nanoseconds(stamp), self.store.serialize_cdr(message, msgtype))
 
-    def initialized(self, stamp, pose, std):
+    def initialized(self, stamp, pose, covariance):
         if pose is None:
             return  # a global initialisation has no pose to publish
         message = self.store.types["geometry_msgs/msg/PoseWithCovarianceStamped"](
-            header=self.build.header(stamp, "map"), pose=self.build.pose_with_covariance(pose, np.diag(std**2))
+            header=self.build.header(stamp, "map"), pose=self.build.pose_with_covariance(pose, covariance)
         )
         self._write("initialpose", stamp, message)
 
@@ -175,13 +171,14 @@ class _BagRecorder(EpisodeListener):
         )
         self._write("tf", message.stamp, self.build.transforms(message.stamp, [("odom", "base_link", message.pose)]))
 
-    def scan(self, message, estimate, covariance, truth):
+    def scan(self, message, estimate, truth):
         stamp = message.stamp
         truth_msg = self.build.odometry(stamp, "map", "base_link", truth.pose, twist=truth.velocity)
         self._write("truth", stamp, truth_msg)
         self._write("scan", stamp, self.build.scan(message, message.ranges))
-        self._write("estimate", stamp, self.build.odometry(stamp, "map", "base_link_pf", estimate, covariance))
-        self._write("tf", stamp, self.build.transforms(stamp, [("map", "base_link_pf", estimate)]))
+        pose = self.build.odometry(stamp, "map", "base_link_pf", estimate.mean, estimate.covariance)
+        self._write("estimate", stamp, pose)
+        self._write("tf", stamp, self.build.transforms(stamp, [("map", "base_link_pf", estimate.mean)]))
 
 
 def record_bag(scenario, bag_dir, seed=None, progress=None):
@@ -221,11 +218,6 @@ def _pose_of(msg):
     return np.array([p.x, p.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
 
 
-def _seconds(header):
-    """A header's stamp in seconds, computed as :func:`racesim.messages.ros_stamp` rounds them (bit for bit)."""
-    return (header.stamp.sec * 1_000_000_000 + header.stamp.nanosec) / 1e9
-
-
 def replay_bag(
     bag_dir,
     grid,
@@ -249,7 +241,7 @@ def replay_bag(
         The filter's settings; a ``lidar_offset_x`` of 0 is replaced by the bag's static transform to the scan's
         frame, if it has one.
     seed : int
-        The filter's generator is ``seed_streams(seed)[1]``, as in a simulated run of that seed.
+        The filter's generator is ``default_rng(seed_streams(seed)[1])``, as in a simulated run of that seed.
     scan_topic, odom_topic : str
         sensor_msgs/LaserScan and nav_msgs/Odometry topics (only the odometry's twist is used).
     truth_topic : str or None
@@ -282,10 +274,10 @@ def replay_bag(
         for topic, wanted in ((scan_topic, "sensor_msgs/msg/LaserScan"), (odom_topic, "nav_msgs/msg/Odometry")):
             if topics.get(topic) != wanted:
                 raise BagError(f"{bag_dir}: no {wanted} topic {topic}; the bag has {listing}")
-        if config.lidar_offset_x == 0.0:
+        if config.sensor.lidar_offset_x == 0.0:
             offset = _lidar_offset_from_tf(reader, scan_topic)
             if offset is not None:
-                config = dataclasses.replace(config, lidar_offset_x=offset)
+                config = config.replace(lidar_offset_x=offset)
         use_truth = truth_topic is not None and truth_topic in topics
         wanted_topics = {scan_topic, odom_topic, "/initialpose"} | ({truth_topic} if use_truth else set())
         connections = [c for c in reader.connections if c.topic in wanted_topics]
@@ -322,7 +314,7 @@ def _lidar_offset_from_tf(reader, scan_topic):
     return None
 
 
-def _in_time_order(reader, connections, priority):
+def messages_in_time_order(reader, connections, priority):
     """``(connection, raw)`` by bag timestamp; messages with one timestamp by topic ``priority``.
 
     A simulator publishes the odometry and the scan of one physics step with one stamp; the filter must see them
@@ -338,63 +330,71 @@ def _in_time_order(reader, connections, priority):
     yield from sorted(batch, key=lambda item: priority[item[0].topic])
 
 
+def _stamp_ns(header):
+    """A message header's stamp as integer nanoseconds."""
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
 def _replay(reader, connections, grid, config, seed, scan_topic, odom_topic, truth_topic, initial_std, source):
-    pf = ParticleFilter(grid, rng=seed_streams(seed)[1], config=config)
-    twists = TwistIntegrator()
-    initialised = False
+    localizer = Localizer(grid, config, np.random.default_rng(seed_streams(seed)[1]))
+    angle_cache = ScanAngleCache()
     reference, reference_stamp, odometry_origin = None, -math.inf, None
     odometry_pose = np.full(3, np.nan)
-    rows, snapshot_times, snapshots, warnings = [], [], [], []
-    angles_key, angles = None, None
+    rows, snapshot_times, snapshots = [], [], []
     started = time.perf_counter()
     priority = {"/initialpose": 0, truth_topic: 1, odom_topic: 2, scan_topic: 3}
-    for connection, raw in _in_time_order(reader, connections, priority):
+    for connection, raw in messages_in_time_order(reader, connections, priority):
         msg = reader.deserialize(raw, connection.msgtype)
         topic = connection.topic
+        stamp_ns = _stamp_ns(msg.header)
         if topic == "/initialpose":
-            pose = _pose_of(msg.pose.pose)
-            covariance = planar_covariance_from_6x6(msg.pose.covariance)
-            if np.count_nonzero(covariance - np.diag(np.diag(covariance))) == 0:
-                pf.initialize(pose, std=np.sqrt(np.diag(covariance)))  # independent axes: as a run draws them
-            else:
-                pf.initialize(pose, covariance=covariance)
-            initialised = True
-            odometry_origin = pose if odometry_origin is None else odometry_origin
+            try:
+                pose = _pose_of(msg.pose.pose)
+            except ValueError as exc:
+                localizer.warnings.append(PipelineWarning(stamp_ns, "initial_pose", f"ignored /initialpose: {exc}"))
+                continue
+            if localizer.on_initial_pose(pose, planar_covariance_from_6x6(msg.pose.covariance), stamp_ns):
+                odometry_origin = pose if odometry_origin is None else odometry_origin
         elif topic == truth_topic:
-            reference = _pose_of(msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose)
-            reference_stamp = _seconds(msg.header)
+            try:
+                reference = _pose_of(msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose)
+            except ValueError:
+                continue  # a reference pose without a heading is no reference
+            reference_stamp = stamp_ns / 1e9
             odometry_origin = reference if odometry_origin is None else odometry_origin
         elif topic == odom_topic:
             twist = msg.twist.twist
-            step = twists.step(_seconds(msg.header), twist.linear.x, twist.linear.y, twist.angular.z)
-            if step.warning is not None:
-                warnings.append(f"t={_seconds(msg.header):.3f}: {step.warning}")
-            if step.odometry is not None and initialised:
-                pf.predict(step.odometry)
+            localizer.on_odometry(stamp_ns, twist.linear.x, twist.linear.y, twist.angular.z)
             if odometry_origin is not None:
-                odometry_pose = compose(odometry_origin, _pose_of(msg.pose.pose))
+                try:
+                    odometry_pose = compose(odometry_origin, _pose_of(msg.pose.pose))
+                except ValueError:
+                    pass  # the dead-reckoned pose is only drawn; the twist is what the filter uses
         elif topic == scan_topic:
-            stamp = _seconds(msg.header)
-            if not initialised:
+            stamp = stamp_ns / 1e9
+            if not localizer.initialized:
                 if reference is None:
-                    pf.initialize_global()
+                    localizer.initialize_global()
                 else:
-                    pf.initialize(reference, std=initial_std)
-                initialised = True
+                    localizer.on_initial_pose(reference, np.diag(np.square(initial_std)), stamp_ns)
             ranges = np.asarray(msg.ranges, dtype=np.float32)
-            key = (len(ranges), msg.angle_min, msg.angle_increment)
-            if key != angles_key:
-                angles_key, angles = key, msg.angle_min + msg.angle_increment * np.arange(len(ranges))
-            estimate = pf.update(ranges, angles)
+            try:
+                angles = angle_cache.angles(msg.angle_min, msg.angle_increment, ranges.size, msg.angle_max)
+            except ScanGeometryError as exc:
+                localizer.warnings.append(PipelineWarning(stamp_ns, "scan", f"ignored a scan: {exc}"))
+                continue
+            estimate = localizer.on_scan(stamp_ns, ranges, angles)
+            if estimate is None:
+                continue
             fresh = reference is not None and stamp - reference_stamp <= REFERENCE_MAX_AGE_S
             truth = reference if fresh else np.full(3, np.nan)
-            rows.append(timeseries_row(stamp, truth, estimate, odometry_pose, pf, pf.covariance(), math.nan))
+            rows.append(timeseries_row(stamp, truth, estimate, odometry_pose, math.nan))
             if not snapshot_times or stamp - snapshot_times[-1] >= 1.0 / Recording.particle_snapshot_hz - 1e-9:
                 snapshot_times.append(stamp)
-                snapshots.append(decimate_particles(pf.particles, Recording.particle_snapshot_count))
+                snapshots.append(decimate_particles(localizer.filter.particles, Recording.particle_snapshot_count))
     wall = time.perf_counter() - started
     if not rows:
-        raise BagError(f"{reader.paths[0]}: the bag has no messages on {scan_topic}")
+        raise BagError(f"{reader.paths[0]}: the bag has no usable messages on {scan_topic}")
     table = np.array(rows, dtype=float)
     timeseries = {name: table[:, i] for i, name in enumerate(TIMESERIES_COLUMNS)}
     return EpisodeRecord(
@@ -405,7 +405,7 @@ def _replay(reader, connections, grid, config, seed, scan_topic, odom_topic, tru
         particles=np.array(snapshots, dtype=np.float32).reshape(len(snapshots), -1, 3),
         disturbances=[],
         collisions=[],
-        warnings=warnings,
+        warnings=[warning_entry(w) for w in localizer.warnings],
         sim_s=float(table[-1, 0] - table[0, 0]),
         wall_s=wall,
     )

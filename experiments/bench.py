@@ -98,7 +98,7 @@ def main(argv=None):
     scenario = load_scenario(SCENARIO, map_override=args.map)
     print(
         f"scenario {SCENARIO.name} on {scenario.map_path.name}: {scenario.filter.num_particles} particles, "
-        f"{scenario.filter.num_beams_per_particle} beams, {scenario.duration:.0f} s"
+        f"{scenario.filter.sensor.num_beams_per_particle} beams, {scenario.duration:.0f} s"
     )
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     factor = closed_loop_factor(scenario)

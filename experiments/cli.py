@@ -153,12 +153,11 @@ def command_record(args):
 
 
 def command_replay(args):
-    import dataclasses
-
     from experiments.bags import ReplaySource, replay_bag
     from experiments.scenario import load_scenario
     from localization.config import FilterConfig
-    from localization.map import find_map, load_map
+    from localization.map import load_map
+    from localization.map_search import find_map
 
     if args.scenario:
         scenario = load_scenario(args.scenario, map_override=args.map)
@@ -168,14 +167,14 @@ def command_replay(args):
     else:
         raise UsageError("replay needs the map: give --map MAP, or --scenario FILE whose map and filter to use")
     if args.lidar_offset is not None:
-        config = dataclasses.replace(config, lidar_offset_x=args.lidar_offset)
+        config = config.replace(lidar_offset_x=args.lidar_offset)
     bag = Path(args.bag)
     table = {
         "bag": str(bag.resolve()),
         "map": str(map_path),
         "seed": args.seed,
         "topics": {"scan": args.scan_topic, "odom": args.odom_topic, "truth": args.truth_topic},
-        "filter": {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()},
+        "filter": {k: list(v) if isinstance(v, tuple) else v for k, v in config.flat().items()},
     }
     source = ReplaySource(name=f"replay_{bag.name}", source=str(bag), map_path=map_path, table=table)
     record = replay_bag(

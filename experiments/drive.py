@@ -30,9 +30,12 @@ def load_world_map(map_path):
 
 
 def seed_streams(seed):
-    """``(simulator seed int, filter generator)`` from one run seed, by ``SeedSequence.spawn``."""
-    sim_stream, filter_stream = np.random.SeedSequence(seed).spawn(2)
-    return int(sim_stream.generate_state(1)[0]), np.random.default_rng(filter_stream)
+    """``(simulator seed, filter seed)``, two independent ints from one run seed, by ``SeedSequence.spawn``.
+
+    The filter's generator is ``numpy.random.default_rng(filter_seed)``, as the ROS node's ``seed`` parameter
+    builds it, so that the node given ``seed = filter_seed`` draws what the run's filter drew.
+    """
+    return tuple(int(stream.generate_state(1)[0]) for stream in np.random.SeedSequence(seed).spawn(2))
 
 
 class ScenarioDrive:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.drive import seed_streams
 from experiments.tables import read_toml
 from experiments.timeseries import TIMESERIES_COLUMNS
 
@@ -100,6 +101,7 @@ def manifest(record, command=None, git=None):
         "map": str(record.scenario.map_path),
         "map_name": Path(record.scenario.map_path).stem,
         "seed": record.seed,
+        "filter_seed": seed_streams(record.seed)[1],
         "finished_utc": utc_stamp(iso=True),
         "versions": versions,
         "machine": {"platform": platform.platform(), "machine": platform.machine(), "cpus": os.cpu_count()},

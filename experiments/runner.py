@@ -1,11 +1,14 @@
 """The closed loop: racesim drives the car, the MCL stack localises it, the record keeps both sides.
 
 :func:`run_episode` steps a :class:`~experiments.drive.ScenarioDrive` (simulator, driver and disturbances) at its
-physics rate. Each VESC odometry message goes through a :class:`~localization.odometry.TwistIntegrator` into
-:meth:`ParticleFilter.predict`; each lidar scan (as the disturbances leave it) goes into
-:meth:`ParticleFilter.update`, and one row of the time series is logged with the ground truth at that instant.
+physics rate and feeds what the car's sensors emit to a :class:`~localization.pipeline.Localizer`, the same
+pipeline the ROS node runs on the car: each VESC odometry message to :meth:`~Localizer.on_odometry`, each lidar
+scan (as the disturbances leave it) to :meth:`~Localizer.on_scan`, and the scenario's initial estimate and its
+``reinitialize`` disturbances to :meth:`~Localizer.on_initial_pose`. Each scan's
+:class:`~localization.pose_estimate.PoseEstimate` becomes one row of the time series, next to the ground truth at
+that instant.
 
-A run is pure: the seed is split with ``SeedSequence(seed).spawn`` into the simulator's stream (lidar and odometry
+A run is pure: the seed is split with ``SeedSequence(seed).spawn`` into the simulator's seed (lidar and odometry
 noise) and the filter's, so the same scenario and seed give the same record, bit for bit.
 """
 
@@ -20,9 +23,12 @@ from experiments.drive import EPSILON_S, ScenarioDrive, seed_streams
 from experiments.metrics import episode_metrics
 from experiments.timeseries import TIMESERIES_COLUMNS, timeseries_row
 from localization.geometry import compose, wrap_angle
-from localization.odometry import TwistIntegrator
-from localization.particle_filter import ParticleFilter
+from localization.pipeline import Localizer
+from localization.scan_geometry import ScanAngleCache
 from racesim.messages import Collision, LaserScan, Odometry
+
+LIDAR_OFFSET_TOLERANCE_M = 1e-9
+"""A filter lidar offset farther than this from the simulated car's mount is a deliberate mismatch: warned about."""
 
 
 @dataclass
@@ -43,8 +49,8 @@ class EpisodeRecord:
         ``{"kind", "start_s", "end_s"}`` per disturbance.
     collisions : list of dict
         ``{"t", "x", "y", "other", "speed_mps"}`` per contact.
-    warnings : list of str
-        What the odometry stream warned about.
+    warnings : list of dict
+        ``{"t", "source", "message"}`` per warning of the pipeline or the run (``t`` in s, None when unknown).
     sim_s, wall_s : float
         Simulated time and the wall time of the closed loop alone, s.
     """
@@ -65,19 +71,42 @@ class EpisodeRecord:
         return episode_metrics(self.timeseries, self.disturbances, self.collisions, self.sim_s, self.wall_s)
 
 
+def warning_entry(warning):
+    """A :class:`~localization.pipeline.PipelineWarning` as an ``events.json`` entry ``{"t", "source", "message"}``."""
+    t = None if warning.stamp_ns is None else warning.stamp_ns / 1e9
+    return {"t": t, "source": warning.source, "message": warning.message}
+
+
 class EpisodeListener:
     """What :func:`run_episode` tells a listener (to record a bag, say); subclass and override what you need."""
 
-    def initialized(self, stamp, pose, std):
-        """The filter was (re)initialised at ``stamp`` around ``pose`` ``(3,)`` with ``std`` ``(3,)``, or globally
-        (``pose`` None)."""
+    def initialized(self, stamp, pose, covariance):
+        """The filter was (re)initialised at ``stamp`` around ``pose`` ``(3,)`` with ``covariance`` ``(3, 3)``, or
+        globally (``pose`` None)."""
 
     def odometry(self, message):
         """A VESC odometry message (racesim.messages.Odometry) went to the filter."""
 
-    def scan(self, message, estimate, covariance, truth):
-        """A scan (after the disturbances) went to the filter; the filter's ``estimate`` ``(3,)`` and
-        ``covariance`` ``(3, 3)`` after it, and the ground truth (racesim.messages.GroundTruth)."""
+    def scan(self, message, estimate, truth):
+        """A scan (after the disturbances) went to the filter; its ``estimate``
+        (:class:`~localization.pose_estimate.PoseEstimate`) and the ground truth (racesim.messages.GroundTruth)."""
+
+
+def nanoseconds(stamp):
+    """Seconds to integer nanoseconds (the simulator's stamps are whole nanoseconds already)."""
+    return round(float(stamp) * 1e9)
+
+
+def lidar_offset_warnings(scenario):
+    """The run's warning about a filter lidar offset that differs from the simulated car's mount, if any."""
+    filter_offset, mount = scenario.filter.sensor.lidar_offset_x, scenario.sim.lidar.offset_x
+    if abs(filter_offset - mount) <= LIDAR_OFFSET_TOLERANCE_M:
+        return []
+    message = (
+        f"the filter's lidar_offset_x is {filter_offset} m but the car's lidar is mounted {mount} m ahead of "
+        "base_link: the filter's beams start from the wrong place"
+    )
+    return [{"t": 0.0, "source": "scenario", "message": message}]
 
 
 def run_episode(scenario, seed=None, progress=None, listener=None):
@@ -99,53 +128,52 @@ def run_episode(scenario, seed=None, progress=None, listener=None):
     """
     seed = scenario.seed if seed is None else int(seed)
     listener = listener or EpisodeListener()
-    sim_seed, filter_rng = seed_streams(seed)
-    pf = None
+    sim_seed, filter_seed = seed_streams(seed)
+    warnings = lidar_offset_warnings(scenario)
+    localizer = None
 
     def reinitialize(pose, std):
-        pf.initialize(pose, std=std)
-        listener.initialized(drive.sim.time, pose, std)
+        covariance = np.diag(np.asarray(std, dtype=float) ** 2)
+        localizer.on_initial_pose(pose, covariance, nanoseconds(drive.sim.time))
+        listener.initialized(drive.sim.time, pose, covariance)
 
-    drive = ScenarioDrive(scenario, sim_seed, estimate=lambda: pf.estimate(), reinitialize=reinitialize)
+    drive = ScenarioDrive(scenario, sim_seed, estimate=lambda: localizer.filter.estimate(), reinitialize=reinitialize)
     sim = drive.sim
-    pf = ParticleFilter(drive.grid, rng=filter_rng, config=scenario.filter)
+    localizer = Localizer(drive.grid, scenario.filter, np.random.default_rng(filter_seed))
     start = np.array(scenario.start_pose)
     initial = scenario.initial_estimate
     if initial.mode == "global":
-        pf.initialize_global()
+        localizer.initialize_global()
         listener.initialized(0.0, None, None)
     else:
         guess = start + np.array(initial.offset)
         guess[2] = wrap_angle(guess[2])
         reinitialize(guess, np.array(initial.std))
-    twists = TwistIntegrator()
     odometry_pose = start.copy()
-    rows, snapshot_times, snapshots, collisions, warnings = [], [], [], [], []
+    angle_cache = ScanAngleCache()
+    rows, snapshot_times, snapshots, collisions = [], [], [], []
     snapshot_hz = scenario.recording.particle_snapshot_hz
     next_snapshot = 0.0
-    angles = None
     per_second = round(1.0 / sim.dt)
     started = time.perf_counter()
     for step in range(drive.steps):
         for event in drive.step():
             if isinstance(event, Odometry):
                 odometry_pose = compose(start, event.pose)
-                result = twists.step(event.stamp, event.vx, event.vy, event.omega)
-                if result.warning is not None:
-                    warnings.append(f"t={event.stamp:.3f}: {result.warning}")
-                if result.odometry is not None:
-                    pf.predict(result.odometry)
+                localizer.on_odometry(nanoseconds(event.stamp), event.vx, event.vy, event.omega)
                 listener.odometry(event)
             elif isinstance(event, LaserScan):
-                if angles is None:
-                    angles = event.angles
-                estimate = pf.update(event.ranges, angles)
-                row = _row(event.stamp, sim, pf, estimate, odometry_pose)
-                rows.append(row.values)
-                listener.scan(event, estimate, row.covariance, row.truth)
+                angles = angle_cache.angles(event.angle_min, event.angle_increment, event.ranges.size)
+                estimate = localizer.on_scan(nanoseconds(event.stamp), event.ranges, angles)
+                if estimate is None:
+                    continue
+                truth = sim.ground_truth()
+                rows.append(timeseries_row(event.stamp, truth.pose, estimate, odometry_pose, truth.velocity[0]))
+                listener.scan(event, estimate, truth)
                 if snapshot_hz and event.stamp + EPSILON_S >= next_snapshot:
                     snapshot_times.append(event.stamp)
-                    snapshots.append(decimate_particles(pf.particles, scenario.recording.particle_snapshot_count))
+                    particles = localizer.filter.particles
+                    snapshots.append(decimate_particles(particles, scenario.recording.particle_snapshot_count))
                     next_snapshot += 1.0 / snapshot_hz
             elif isinstance(event, Collision):
                 collisions.append(
@@ -172,25 +200,10 @@ def run_episode(scenario, seed=None, progress=None, listener=None):
             {"kind": d.kind, "start_s": d.start, "end_s": min(d.end, scenario.duration)} for d in scenario.disturbances
         ],
         collisions=collisions,
-        warnings=warnings,
+        warnings=warnings + [warning_entry(w) for w in localizer.warnings],
         sim_s=sim.time,
         wall_s=wall,
     )
-
-
-@dataclass(frozen=True)
-class _Row:
-    values: tuple
-    covariance: np.ndarray
-    truth: object
-
-
-def _row(stamp, sim, pf, estimate, odometry_pose):
-    """One time-series row after the scan at ``stamp``, with the covariance and ground truth it was made of."""
-    truth = sim.ground_truth()
-    covariance = pf.covariance()
-    values = timeseries_row(stamp, truth.pose, estimate, odometry_pose, pf, covariance, truth.velocity[0])
-    return _Row(values, covariance, truth)
 
 
 def decimate_particles(particles, count):

@@ -26,7 +26,9 @@ wrong type is an error naming the file, the key and what was expected.
     [car]                            # preset = "rss" | "f1tenth", then any racesim.car.CarParams field (SI units)
     [lidar]                          # any racesim.lidar.LidarConfig field (SI units)
     [vesc]                           # any racesim.vesc.VescConfig field (SI units)
-    [filter]                         # any localization.config.FilterConfig field; lab defaults when omitted
+    [filter]                         # any localization.config.FilterConfig setting by its flat name (see the
+                                     # README's table for each one's unit); the lab's defaults when omitted,
+                                     # except lidar_offset_x, which defaults to the car's lidar mount
 
     [driver]                         # required
     kind = "pure_pursuit"            # pure_pursuit | wall_follower | scripted (see experiments.drivers)
@@ -58,9 +60,9 @@ import tomli_w
 
 from experiments.disturbances import disturbance_from_table
 from experiments.drivers import DRIVERS
-from experiments.tables import ScenarioError, TableReader, dataclass_from_table, read_toml
+from experiments.tables import ScenarioError, TableReader, dataclass_from_table, read_toml, values_from_table
 from localization.config import FilterConfig
-from localization.map import MapNotFoundError, find_map
+from localization.map_search import MapNotFoundError, find_map
 from racesim.car import CAR_PRESETS
 from racesim.lidar import LidarConfig
 from racesim.simulator import SimConfig
@@ -209,6 +211,16 @@ def _sim_config(top):
         raise ScenarioError(f"{top.source}: sim: {exc}") from None
 
 
+def _filter_config(reader, sim):
+    """The ``[filter]`` section; the filter's lidar offset is the car's lidar mount unless the section sets it."""
+    defaults = {**FilterConfig().flat(), "lidar_offset_x": sim.lidar.offset_x}
+    values = values_from_table(defaults, reader)
+    try:
+        return FilterConfig.from_mapping(values, source=f"{reader.source}: {reader.prefix}")
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
 def _driver(reader, base_dir, car):
     kind = reader.string("kind", choices=tuple(DRIVERS))
     steer_on = reader.string("steer_on", "truth", choices=STEER_ON)
@@ -231,7 +243,7 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
     start.finish()
     initial = _initial_estimate(top.section("initial_estimate"))
     sim = _sim_config(top)
-    filter_config = dataclass_from_table(FilterConfig(), top.section("filter"))
+    filter_config = _filter_config(top.section("filter"), sim)
     driver = _driver(top.section("driver"), base_dir, sim.car)
     recording_section = top.section("recording")
     recording = Recording(

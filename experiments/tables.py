@@ -196,19 +196,23 @@ class TableReader:
             raise ScenarioError(f"{self.source}: unknown key(s) {unknown} in {where}; known keys are {known}")
 
 
-def dataclass_from_table(base, reader):
-    """``dataclasses.replace(base, **table)`` with every key checked against the dataclass's fields and types.
+def values_from_table(defaults, reader):
+    """The values of a section whose keys are settings with these defaults, each checked by its default's type.
 
     Parameters
     ----------
-    base : dataclass instance
-        Supplies the defaults and the field types (by the type of each default).
+    defaults : dict of str to value
+        Every allowed key and its default, whose type (bool, int, float, str or tuple of numbers) the file's value
+        must have; a key with another kind of default cannot be set from a file.
     reader : TableReader
-        The section; all its keys are consumed.
+        The section; all its keys are consumed (an unknown one is an error).
+
+    Returns
+    -------
+    dict of str to value
     """
-    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base) if f.init}
     values = {}
-    for key, default in fields.items():
+    for key, default in defaults.items():
         if isinstance(default, bool):
             values[key] = reader.boolean(key, default)
         elif isinstance(default, int):
@@ -222,6 +226,21 @@ def dataclass_from_table(base, reader):
         elif key in reader.table:
             reader.fail(key, "no value (this field cannot be set from a file)", reader.table[key])
     reader.finish()
+    return values
+
+
+def dataclass_from_table(base, reader):
+    """``dataclasses.replace(base, **table)`` with every key checked against the dataclass's fields and types.
+
+    Parameters
+    ----------
+    base : dataclass instance
+        Supplies the defaults and the field types (by the type of each default).
+    reader : TableReader
+        The section; all its keys are consumed.
+    """
+    defaults = {f.name: getattr(base, f.name) for f in dataclasses.fields(base) if f.init}
+    values = values_from_table(defaults, reader)
     try:
         return dataclasses.replace(base, **values)
     except ValueError as exc:

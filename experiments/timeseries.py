@@ -30,33 +30,32 @@ TIMESERIES_COLUMNS = (
 mean; the effective sample size; the filter's covariance (m^2, rad^2); the car's true forward speed (m/s)."""
 
 
-def timeseries_row(stamp, truth, estimate, odometry_pose, pf, covariance, true_speed):
+def timeseries_row(stamp, truth, estimate, odometry_pose, true_speed):
     """One row of :data:`TIMESERIES_COLUMNS` after a scan.
 
     Parameters
     ----------
     stamp : float
         The scan's stamp, s.
-    truth, estimate, odometry_pose : array_like, shape (3,)
+    truth, odometry_pose : array_like, shape (3,)
         Map-frame poses; a truth of NaN (no reference) gives NaN errors.
-    pf : localization.particle_filter.ParticleFilter
-        For the convergence and the effective sample size.
-    covariance : ndarray, shape (3, 3)
-        The filter's covariance.
+    estimate : localization.pose_estimate.PoseEstimate
+        The filter's answer to the scan.
     true_speed : float
         m/s (NaN when unknown).
     """
-    error_xy = math.hypot(estimate[0] - truth[0], estimate[1] - truth[1])
-    error_theta = math.degrees(abs(wrap_angle(float(estimate[2] - truth[2])))) if math.isfinite(truth[2]) else math.nan
+    mean, covariance = estimate.mean, estimate.covariance
+    error_xy = math.hypot(mean[0] - truth[0], mean[1] - truth[1])
+    error_theta = math.degrees(abs(wrap_angle(float(mean[2] - truth[2])))) if math.isfinite(truth[2]) else math.nan
     return (
         stamp,
         *truth,
-        *estimate,
+        *mean,
         *odometry_pose,
         error_xy,
         error_theta,
-        pf.convergence(),
-        pf.effective_sample_size(),
+        estimate.convergence_pct,
+        estimate.ess,
         covariance[0, 0],
         covariance[0, 1],
         covariance[1, 1],

@@ -1,162 +1,122 @@
-"""The particle filter's settings: one frozen dataclass, built and checked in one place.
+"""The particle filter's settings: a frozen dataclass of the filter's own settings around one config per model.
 
-Field names follow the RSS lab's ROS parameters where the lab has them (``num_particles``,
-``num_beams_per_particle``, ``scan_field_of_view``, ...). Each field carries a one-line description, which the ROS
-node declares with the parameter.
+:class:`FilterConfig` holds the number of particles, the initial spread, augmented-MCL recovery, the convergence
+radius and the seed, and one nested config for each part it builds: ``sensor``
+(:class:`~localization.sensor_model.SensorConfig`), ``motion`` (:class:`~localization.motion_model.MotionConfig`)
+and ``resampling`` (:class:`~localization.resampling.ResamplingConfig`). Every setting is declared once, with its
+default, unit and description, in the config of the part that uses it.
+
+Setting names follow the RSS lab's ROS parameters where the lab has them (``num_particles``,
+``num_beams_per_particle``, ``scan_field_of_view``, ...) and are unique across the groups, so the flat view that
+files and ROS parameters use (:meth:`FilterConfig.from_mapping`, :meth:`FilterConfig.flat`,
+:meth:`FilterConfig.descriptions`) needs no group prefix.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
-MOTION_MODELS = ("proportional", "odometry")
-RESAMPLE_POLICIES = ("always", "ess")
+from localization.motion_model import MotionConfig
+from localization.resampling import ResamplingConfig
+from localization.sensor_model import SensorConfig
+from localization.settings import check_settings, described, is_setting, setting
 
-
-def _setting(default, description):
-    return field(default=default, metadata={"description": description})
+GROUPS = {"sensor": SensorConfig, "motion": MotionConfig, "resampling": ResamplingConfig}
+"""The nested configs of :class:`FilterConfig`, by attribute name."""
 
 
 @dataclass(frozen=True)
 class FilterConfig:
     """Every setting of :class:`~localization.particle_filter.ParticleFilter`, with the lab's defaults."""
 
-    num_particles: int = _setting(200, "number of particles")
-    num_beams_per_particle: int = _setting(100, "lidar beams scored per particle, spread over the field of view")
-    scan_field_of_view: float = _setting(4.71, "field of view the scored beams are spread over, rad")
-    scan_theta_discretization: int = _setting(500, "heading bins of the lookup range method")
-    lidar_scale_to_map_scale: float = _setting(1.0, "scale between lidar metres and map metres")
-    deterministic: bool = _setting(False, "if true, the motion model adds no noise")
-    lidar_offset_x: float = _setting(0.0, "lidar mounting offset ahead of the particle frame, m")
-    range_method: str = _setting("lookup", "ray casting method: lookup, ray_marching or exact")
-    alpha_hit: float = _setting(0.74, "sensor model weight of the Gaussian hit")
-    alpha_short: float = _setting(0.07, "sensor model weight of short returns")
-    alpha_max: float = _setting(0.07, "sensor model weight of max-range returns")
-    alpha_rand: float = _setting(0.12, "sensor model weight of uniform random returns")
-    sigma_hit: float = _setting(8.0, "standard deviation of the hit Gaussian, pixels")
-    table_width: int = _setting(201, "sensor model table side, pixels (z_max = table_width - 1)")
-    squash_exponent: float = _setting(1.0 / 2.2, "power applied to the product of beam likelihoods")
-    invalid_ranges: str = _setting("max", "invalid lidar ranges become max-range returns (max) or are dropped (drop)")
-    range_min: float = _setting(0.0, "lidar ranges below this are invalid, m")
-    motion_model: str = _setting("proportional", "proportional (the lab's) or odometry (Probabilistic Robotics)")
-    motion_noise: tuple = _setting(
-        (0.1, 0.1, 0.1), "proportional model: noise std per unit displacement in x, y, theta"
+    num_particles: int = setting(200, "number of particles", "particles", minimum=1)
+    initial_position_std: float = setting(0.1, "std of the initial particle cloud around a pose", "m", minimum=0.0)
+    initial_heading_std: float = setting(0.1, "std of the initial particle headings around a pose", "rad", minimum=0.0)
+    recovery: bool = setting(False, "inject random particles when the likelihood collapses (augmented MCL)")
+    alpha_slow: float = setting(0.001, "augmented MCL: rate of the slow likelihood average", "1/scan", above=0.0)
+    alpha_fast: float = setting(0.1, "augmented MCL: rate of the fast likelihood average", "1/scan", maximum=1.0)
+    convergence_radius: float = setting(0.1, "radius of the convergence percentage", "m", above=0.0)
+    seed: int = setting(
+        -1, "seed of the filter's random generator when none is passed; -1 draws fresh entropy", minimum=-1
     )
-    motion_noise_floor: tuple = _setting(
-        (0.002, 0.002, 0.002), "proportional model: noise std added at every step in x (m), y (m), theta (rad)"
-    )
-    odometry_alphas: tuple = _setting((0.05, 0.005, 0.05, 0.005), "odometry model: alpha1..alpha4")
-    resampler: str = _setting("systematic", "systematic, stratified or multinomial")
-    resample_when: str = _setting("always", "resample on every scan (always) or when the ESS is low (ess)")
-    ess_threshold: float = _setting(0.5, "with resample_when=ess: resample below this fraction of num_particles")
-    initial_position_std: float = _setting(0.1, "std of the initial particle cloud around a pose, m")
-    initial_heading_std: float = _setting(0.1, "std of the initial particle headings around a pose, rad")
-    recovery: bool = _setting(False, "inject random particles when the likelihood collapses (augmented MCL)")
-    alpha_slow: float = _setting(0.001, "augmented MCL: rate of the slow likelihood average")
-    alpha_fast: float = _setting(0.1, "augmented MCL: rate of the fast likelihood average")
-    convergence_radius: float = _setting(0.1, "radius for the convergence percentage, m")
-    seed: int = _setting(-1, "seed of the filter's random generator when none is passed; -1 draws fresh entropy")
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    resampling: ResamplingConfig = field(default_factory=ResamplingConfig)
 
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(f.default, tuple):
-                if isinstance(value, list):
-                    value = tuple(value)
-                    object.__setattr__(self, f.name, value)
-                if not (isinstance(value, tuple) and len(value) == len(f.default) and all(map(_is_number, value))):
-                    raise ValueError(f"{f.name}: expected {len(f.default)} numbers, got {value!r}")
-                if any(v < 0 for v in value):
-                    raise ValueError(f"{f.name}: expected non-negative numbers, got {value!r}")
-            elif isinstance(f.default, bool):
-                if not isinstance(value, bool):
-                    raise ValueError(f"{f.name}: expected true or false, got {value!r}")
-            elif isinstance(f.default, int):
-                if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-                    raise ValueError(f"{f.name}: expected an integer, got {value!r}")
-                object.__setattr__(self, f.name, int(value))
-            elif isinstance(f.default, float):
-                if not _is_number(value):
-                    raise ValueError(f"{f.name}: expected a number, got {value!r}")
-                object.__setattr__(self, f.name, float(value))
-        self._check_choices()
-
-    def _check_choices(self):
-        choices = {
-            "motion_model": MOTION_MODELS,
-            "resample_when": RESAMPLE_POLICIES,
-            "resampler": ("systematic", "stratified", "multinomial"),
-            "range_method": ("lookup", "ray_marching", "exact"),
-            "invalid_ranges": ("max", "drop"),
-        }
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name}: expected one of {list(allowed)}, got {getattr(self, name)!r}")
-        for name in ("num_particles", "num_beams_per_particle", "scan_theta_discretization"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {getattr(self, name)}")
-        if self.table_width < 2:
-            raise ValueError(f"table_width: expected an integer >= 2, got {self.table_width}")
-        for name in ("scan_field_of_view", "lidar_scale_to_map_scale", "sigma_hit", "squash_exponent"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected a positive number, got {getattr(self, name)}")
-        for name in ("alpha_hit", "alpha_short", "alpha_max", "alpha_rand", "range_min"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name}: expected a non-negative number, got {getattr(self, name)}")
-        for name in ("initial_position_std", "initial_heading_std"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name}: expected a non-negative standard deviation, got {getattr(self, name)}")
-        if not 0.0 < self.ess_threshold <= 1.0:
-            raise ValueError(f"ess_threshold: expected a fraction in (0, 1], got {self.ess_threshold}")
-        if not 0.0 < self.alpha_slow < self.alpha_fast <= 1.0:
+    def __post_init__(self) -> None:
+        check_settings(self)
+        for name, kind in GROUPS.items():
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{name}: expected a {kind.__name__}, got {getattr(self, name)!r}")
+        if not self.alpha_slow < self.alpha_fast:
             raise ValueError(
                 f"alpha_slow, alpha_fast: expected 0 < alpha_slow < alpha_fast <= 1, got {self.alpha_slow}, "
                 f"{self.alpha_fast}"
             )
-        if not self.convergence_radius > 0:
-            raise ValueError(f"convergence_radius: expected a positive number of metres, got {self.convergence_radius}")
 
     @classmethod
-    def from_mapping(cls, values, source="<settings>"):
-        """Build from a mapping of setting names; an unknown name is an error naming it and ``source``."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
+    def setting_fields(cls) -> dict[str, dataclasses.Field]:
+        """``{name: field}`` of every setting, the filter's own first, then each group's, in declaration order."""
+        fields = {f.name: f for f in dataclasses.fields(cls) if is_setting(f)}
+        for kind in GROUPS.values():
+            fields.update((f.name, f) for f in dataclasses.fields(kind))
+        return fields
+
+    @classmethod
+    def group_of(cls, name: str) -> str | None:
+        """The group attribute that holds setting ``name`` (``"sensor"``, ...), None for the filter's own."""
+        for group, kind in GROUPS.items():
+            if name in {f.name for f in dataclasses.fields(kind)}:
+                return group
+        return None
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], source: str = "<settings>") -> FilterConfig:
+        """Build from flat setting names; an unknown name or a bad value is an error naming it and ``source``.
+
+        Raises
+        ------
+        ValueError
+            ``"<source>: <setting>: expected ..., got ..."``, or the list of unknown names with the known ones.
+        """
+        return cls().replace(source=source, **values)
+
+    def replace(self, source: str = "<settings>", **values: Any) -> FilterConfig:
+        """A copy with some settings changed, by flat name (``config.replace(sigma_hit=0.8)``).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`from_mapping`.
+        """
+        known = self.setting_fields()
+        unknown = sorted(set(values) - set(known))
         if unknown:
             raise ValueError(f"{source}: unknown filter setting(s) {unknown}; known settings are {sorted(known)}")
+        own = {name: value for name, value in values.items() if self.group_of(name) is None}
         try:
-            return cls(**values)
+            groups = {}
+            for group in GROUPS:
+                changes = {name: value for name, value in values.items() if self.group_of(name) == group}
+                if changes:
+                    groups[group] = dataclasses.replace(getattr(self, group), **changes)
+            return dataclasses.replace(self, **own, **groups)
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None
 
+    def flat(self) -> dict[str, Any]:
+        """``{name: value}`` of every setting, in :meth:`setting_fields` order."""
+        return {name: self.value(name) for name in self.setting_fields()}
+
+    def value(self, name: str) -> Any:
+        """The value of setting ``name``, whichever group holds it."""
+        group = self.group_of(name)
+        return getattr(self if group is None else getattr(self, group), name)
+
     @classmethod
-    def descriptions(cls):
-        """``{name: (default, description)}`` for every setting, in declaration order."""
-        return {f.name: (f.default, f.metadata["description"]) for f in dataclasses.fields(cls)}
-
-    def sensor_model_settings(self):
-        """The keyword arguments of :class:`~localization.sensor_model.SensorModel` taken from this config."""
-        names = (
-            "alpha_hit",
-            "alpha_short",
-            "alpha_max",
-            "alpha_rand",
-            "sigma_hit",
-            "table_width",
-            "squash_exponent",
-            "lidar_scale_to_map_scale",
-            "num_beams_per_particle",
-            "scan_field_of_view",
-            "scan_theta_discretization",
-            "range_method",
-            "lidar_offset_x",
-            "invalid_ranges",
-            "range_min",
-        )
-        return {name: getattr(self, name) for name in names}
-
-
-def _is_number(value):
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+    def descriptions(cls) -> dict[str, tuple[Any, str]]:
+        """``{name: (default, description with its unit)}`` for every setting, in :meth:`setting_fields` order."""
+        return {name: (f.default, described(f)) for name, f in cls.setting_fields().items()}

@@ -7,13 +7,21 @@ wrapped to ``[-pi, pi)`` by :func:`wrap_angle`, the one wrapping function of the
 from __future__ import annotations
 
 import math
+from typing import overload
 
 import numpy as np
+import numpy.typing as npt
 
 TWO_PI = 2.0 * np.pi
 
 
-def wrap_angle(angle):
+@overload
+def wrap_angle(angle: float) -> float: ...
+@overload
+def wrap_angle(angle: np.ndarray) -> np.ndarray: ...
+@overload
+def wrap_angle(angle: float | npt.ArrayLike) -> float | np.ndarray: ...
+def wrap_angle(angle: float | npt.ArrayLike) -> float | np.ndarray:
     """Wrap angles to ``[-pi, pi)``.
 
     Parameters
@@ -30,13 +38,13 @@ def wrap_angle(angle):
         wrapped = math.fmod(angle + math.pi, TWO_PI)
         wrapped = wrapped + math.pi if wrapped < 0 else wrapped - math.pi
         return -math.pi if wrapped >= math.pi else wrapped
-    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, TWO_PI) - np.pi
+    wrapped_array = np.mod(np.asarray(angle, dtype=float) + np.pi, TWO_PI) - np.pi
     # np.mod can return exactly 2*pi for inputs a hair below a multiple of 2*pi, which lands on +pi.
-    wrapped = np.where(wrapped >= np.pi, wrapped - TWO_PI, wrapped)
-    return wrapped if wrapped.ndim else float(wrapped)
+    wrapped_array = np.where(wrapped_array >= np.pi, wrapped_array - TWO_PI, wrapped_array)
+    return wrapped_array if wrapped_array.ndim else float(wrapped_array)
 
 
-def compose(a, b):
+def compose(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     """Compose poses: ``a (+) b``, the pose ``b`` given in the frame of ``a``, expressed in ``a``'s parent frame.
 
     Parameters
@@ -60,7 +68,7 @@ def compose(a, b):
     return np.stack([x, y, theta], axis=-1)
 
 
-def _compose_one(ax, ay, at, bx, by, bt):
+def _compose_one(ax: float, ay: float, at: float, bx: float, by: float, bt: float) -> np.ndarray:
     """:func:`compose` for two single poses with the math module: a tenth of the cost on a per-message path."""
     c, s = math.cos(at), math.sin(at)
     theta = math.fmod(at + bt + math.pi, TWO_PI)
@@ -68,7 +76,7 @@ def _compose_one(ax, ay, at, bx, by, bt):
     return np.array([ax + c * bx - s * by, ay + s * bx + c * by, -math.pi if theta >= math.pi else theta])
 
 
-def inverse(a):
+def inverse(a: npt.ArrayLike) -> np.ndarray:
     """Invert poses, so that ``compose(a, inverse(a))`` is the identity.
 
     Parameters
@@ -86,7 +94,7 @@ def inverse(a):
     return np.stack([x, y, wrap_angle(-a[..., 2])], axis=-1)
 
 
-def relative(a, b):
+def relative(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     """The pose of ``b`` seen from ``a``: ``inverse(a) (+) b``.
 
     This is the body-frame odometry ``[dx, dy, dtheta]`` that moves pose ``a`` to pose ``b``.
@@ -102,7 +110,9 @@ def relative(a, b):
     return compose(inverse(a), b)
 
 
-def integrate_twist(vx, vy, omega, dt):
+def integrate_twist(
+    vx: float | np.ndarray, vy: float | np.ndarray, omega: float | np.ndarray, dt: float | np.ndarray
+) -> np.ndarray:
     """Body-frame displacement of a constant twist held for ``dt`` seconds, integrated exactly (an arc).
 
     A twist ``(vx, vy, omega)`` in the body frame held constant traces a circular arc. Its displacement in the
@@ -139,7 +149,7 @@ def integrate_twist(vx, vy, omega, dt):
     return np.stack([dx, dy, phi], axis=-1)
 
 
-def _integrate_twist_one(vx, vy, omega, dt):
+def _integrate_twist_one(vx: float, vy: float, omega: float, dt: float) -> np.ndarray:
     """:func:`integrate_twist` for plain floats with the math module (the per-message odometry path)."""
     phi = omega * dt
     if abs(phi) < 1e-6:
@@ -149,13 +159,13 @@ def _integrate_twist_one(vx, vy, omega, dt):
     return np.array([(a * vx - b * vy) * dt, (b * vx + a * vy) * dt, phi])
 
 
-def rotation_matrix(theta):
+def rotation_matrix(theta: float) -> np.ndarray:
     """2x2 rotation matrix of angle ``theta`` (radians)."""
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c, -s], [s, c]])
 
 
-def circular_mean(angles, weights=None):
+def circular_mean(angles: npt.ArrayLike, weights: npt.ArrayLike | None = None) -> float:
     """Weighted circular mean of angles.
 
     Parameters
@@ -175,13 +185,13 @@ def circular_mean(angles, weights=None):
     return wrap_angle(np.arctan2(np.sum(w * np.sin(angles)), np.sum(w * np.cos(angles))))
 
 
-def yaw_to_quaternion(yaw):
+def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """``(x, y, z, w)`` of a rotation by ``yaw`` radians about z: ``(0, 0, sin(yaw / 2), cos(yaw / 2))``."""
     half = 0.5 * float(yaw)
     return 0.0, 0.0, math.sin(half), math.cos(half)
 
 
-def quaternion_to_yaw(x, y, z, w):
+def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
     """The rotation about z (ZYX Euler yaw) of a quaternion, in ``[-pi, pi)`` radians.
 
     Scale- and sign-invariant: the quaternion need not be normalised, and ``q`` and ``-q`` give one yaw.
@@ -203,7 +213,7 @@ PLANAR_COVARIANCE_INDICES = (0, 1, 5)
 """Rows and columns of x, y and yaw in a 6x6 pose covariance over ``(x, y, z, roll, pitch, yaw)``."""
 
 
-def planar_covariance_to_6x6(covariance):
+def planar_covariance_to_6x6(covariance: npt.ArrayLike) -> list[float]:
     """A 3x3 covariance over ``(x, y, yaw)`` as the 36 row-major entries of a 6x6 pose covariance (list of float).
 
     Zero outside the rows and columns of x, y and yaw (:data:`PLANAR_COVARIANCE_INDICES`).
@@ -216,7 +226,7 @@ def planar_covariance_to_6x6(covariance):
     return full.ravel().tolist()
 
 
-def planar_covariance_from_6x6(values):
+def planar_covariance_from_6x6(values: npt.ArrayLike) -> np.ndarray:
     """The 3x3 covariance over ``(x, y, yaw)`` inside 36 row-major 6x6 pose covariance entries, ``(3, 3)``."""
     full = np.asarray(values, dtype=float)
     if full.size != 36:

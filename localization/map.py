@@ -1,46 +1,46 @@
-"""Occupancy grid maps in the ROS map_server format, and finding them by name.
+"""Occupancy grid maps in the ROS map_server format.
 
 An :class:`OccupancyGrid` holds boolean ``occupied`` and ``known`` arrays of shape ``(height, width)``, indexed
 ``[row, col]`` with row 0 the map's origin row (the image's bottom row: the loader flips the image once). Cell
 ``(col, row)`` covers ``[col, col + 1) x [row, row + 1)`` in grid units; the grid frame is placed in the world by
 ``origin = (x, y, yaw)``, the world pose of the corner of cell ``(0, 0)``.
 
-A map given as a path (it has a folder part or ends in ``.yaml``) is used as it is. A bare name such as
-``stata_basement`` is looked up as ``<folder>/<name>.yaml`` in the project's ``maps/`` folder, then in each folder
-of ``RACESIM_MAP_PATH`` (:func:`find_map`, :func:`load_map`).
+:meth:`OccupancyGrid.from_yaml` loads a map_server YAML file; :func:`load_map` takes a path or a map name, found
+on the map search path (:mod:`localization.map_search`), and raises :class:`MapFileError` or
+:class:`~localization.map_search.MapNotFoundError`, both importable from here.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import os
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 from PIL import Image, UnidentifiedImageError
 from scipy import ndimage
 
 from localization.geometry import rotation_matrix
+from localization.map_search import DEFAULT_MAP, find_map
+from localization.map_search import MapNotFoundError as MapNotFoundError  # what load_map raises, importable here
 
 MAP_MODES = ("trinary", "scale", "raw")
 REQUIRED_YAML_KEYS = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 ROS_OCCUPIED, ROS_FREE, ROS_UNKNOWN = 100, 0, -1
-MAP_PATH_VARIABLE = "RACESIM_MAP_PATH"
-PROJECT_MAPS_DIR = Path(__file__).resolve().parent.parent / "maps"
-DEFAULT_MAP = "basement_loop"
 
 
 class MapFileError(ValueError):
     """A map YAML or image that cannot be used; the message names the file, the field and what was expected."""
 
-    def __init__(self, path, field, expected):
+    def __init__(self, path: str | Path, field: str, expected: str) -> None:
         self.path, self.field, self.expected = Path(path), field, expected
         super().__init__(f"{path}: {field}: {expected}")
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[type[MapFileError], tuple[Path, str, str]]:
         # Rebuild from the three fields, so the error survives pickling (process pools and dask workers).
         return type(self), (self.path, self.field, self.expected)
 
@@ -65,7 +65,15 @@ class OccupancyGrid:
         A label for messages and caches (the YAML path for loaded maps).
     """
 
-    def __init__(self, occupied, known, resolution, origin, unknown_is_occupied=True, name="<grid>"):
+    def __init__(
+        self,
+        occupied: np.ndarray,
+        known: np.ndarray,
+        resolution: float,
+        origin: npt.ArrayLike,
+        unknown_is_occupied: bool = True,
+        name: str = "<grid>",
+    ) -> None:
         occupied = np.array(occupied, dtype=bool)
         known = np.array(known, dtype=bool) | occupied
         if occupied.ndim != 2 or occupied.shape != known.shape:
@@ -90,29 +98,29 @@ class OccupancyGrid:
         self.cos_yaw, self.sin_yaw = float(self._rotation[0, 0]), float(self._rotation[1, 0])
 
     @property
-    def height(self):
+    def height(self) -> int:
         """Number of rows (cells along the grid's y axis)."""
         return self.occupied.shape[0]
 
     @property
-    def width(self):
+    def width(self) -> int:
         """Number of columns (cells along the grid's x axis)."""
         return self.occupied.shape[1]
 
     @cached_property
-    def blocked(self):
+    def blocked(self) -> np.ndarray:
         """Cells that stop rays and the car, ``(height, width)`` bool: occupied, and unknown if so configured."""
         blocked = self.occupied | ~self.known if self.unknown_is_occupied else self.occupied.copy()
         blocked.setflags(write=False)
         return blocked
 
     @property
-    def free(self):
+    def free(self) -> np.ndarray:
         """Cells a pose may occupy, ``(height, width)`` bool: the complement of :attr:`blocked`."""
         return ~self.blocked
 
     @cached_property
-    def distance_field(self):
+    def distance_field(self) -> np.ndarray:
         """Distance from each cell centre to the nearest blocked cell's centre, metres.
 
         ``(height, width)`` float32, 0 in blocked cells. Computed once with scipy's exact Euclidean distance
@@ -126,7 +134,7 @@ class OccupancyGrid:
         return field
 
     @cached_property
-    def digest(self):
+    def digest(self) -> str:
         """A content hash of the blocked cells and the placement, for on-disk caches keyed by the map.
 
         The resolution and origin are rounded to 1e-6 (m, rad) first, so that a map that travelled through a ROS
@@ -138,7 +146,7 @@ class OccupancyGrid:
         h.update(np.round(np.array([self.resolution, *self.origin], dtype=np.float64), 6).tobytes())
         return h.hexdigest()[:16]
 
-    def world_to_grid(self, xy):
+    def world_to_grid(self, xy: npt.ArrayLike) -> np.ndarray:
         """World points to continuous grid coordinates, in cells.
 
         Parameters
@@ -156,20 +164,20 @@ class OccupancyGrid:
         with np.errstate(invalid="ignore"):
             return (xy - self.origin[:2]) @ self._rotation / self.resolution
 
-    def grid_to_world(self, grid_xy):
+    def grid_to_world(self, grid_xy: npt.ArrayLike) -> np.ndarray:
         """Continuous grid coordinates (cells) to world points (metres); the inverse of :meth:`world_to_grid`."""
         grid_xy = np.asarray(grid_xy, dtype=float)
         return grid_xy * self.resolution @ self._rotation.T + self.origin[:2]
 
-    def world_to_cell(self, xy):
+    def world_to_cell(self, xy: npt.ArrayLike) -> np.ndarray:
         """World points to integer cells ``[col, row]``, shape (2,) or (N, 2); may lie outside the map."""
         return np.floor(self.world_to_grid(xy)).astype(np.int64)
 
-    def cell_to_world(self, cells):
+    def cell_to_world(self, cells: npt.ArrayLike) -> np.ndarray:
         """Integer cells ``[col, row]`` to the world points of their centres, shape (2,) or (N, 2), metres."""
         return self.grid_to_world(np.asarray(cells, dtype=float) + 0.5)
 
-    def poses_to_grid(self, poses):
+    def poses_to_grid(self, poses: npt.ArrayLike) -> np.ndarray:
         """World poses ``(N, 3)`` to grid poses ``(N, 3)``: position in cells, heading relative to the grid."""
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         # Written out component-wise: on a hot path, a (N, 2) @ (2, 2) matmul costs several times more.
@@ -182,14 +190,14 @@ class OccupancyGrid:
         grid[:, 2] = poses[:, 2] - self.origin[2]
         return grid
 
-    def contains_cell(self, cells):
+    def contains_cell(self, cells: npt.ArrayLike) -> np.ndarray:
         """Whether integer cells ``[col, row]`` lie inside the map; bool, shape () or (N,)."""
         cells = np.asarray(cells)
         return (
             (cells[..., 0] >= 0) & (cells[..., 0] < self.width) & (cells[..., 1] >= 0) & (cells[..., 1] < self.height)
         )
 
-    def is_free(self, xy):
+    def is_free(self, xy: npt.ArrayLike) -> np.ndarray:
         """Whether world points lie in free cells (False outside the map or not finite); bool, shape () or (N,)."""
         grid_xy = self.world_to_grid(xy)
         finite = np.all(np.isfinite(grid_xy), axis=-1)
@@ -200,11 +208,11 @@ class OccupancyGrid:
         return inside & self.free[row, col]
 
     @cached_property
-    def _free_cells(self):
+    def _free_cells(self) -> tuple[np.ndarray, np.ndarray]:
         rows, cols = np.nonzero(self.free)
         return cols, rows
 
-    def sample_free_poses(self, count, rng):
+    def sample_free_poses(self, count: int, rng: np.random.Generator) -> np.ndarray:
         """Poses spread uniformly over free space: a free cell, a point in it and a heading, all uniform.
 
         Parameters
@@ -229,12 +237,12 @@ class OccupancyGrid:
         cells = np.column_stack([cols[pick], rows[pick]]) + rng.uniform(0.0, 1.0, (count, 2))
         return np.column_stack([self.grid_to_world(cells), rng.uniform(-np.pi, np.pi, count)])
 
-    def free_cell_centres(self):
+    def free_cell_centres(self) -> np.ndarray:
         """World coordinates of the centres of all free cells, ``(M, 2)`` metres, row-major order."""
         rows, cols = np.nonzero(self.free)
         return self.cell_to_world(np.column_stack([cols, rows]))
 
-    def occupancy_values(self):
+    def occupancy_values(self) -> np.ndarray:
         """The grid as ROS ``nav_msgs/OccupancyGrid`` data: int8 ``(height, width)``, 100 / 0 / -1."""
         values = np.full(self.occupied.shape, ROS_UNKNOWN, dtype=np.int8)
         values[self.known] = ROS_FREE
@@ -244,14 +252,14 @@ class OccupancyGrid:
     @classmethod
     def from_occupancy_values(
         cls,
-        values,
-        resolution,
-        origin,
-        occupied_thresh=0.65,
-        free_thresh=0.196,
-        unknown_is_occupied=True,
-        name="<msg>",
-    ):
+        values: np.ndarray,
+        resolution: float,
+        origin: npt.ArrayLike,
+        occupied_thresh: float = 0.65,
+        free_thresh: float = 0.196,
+        unknown_is_occupied: bool = True,
+        name: str = "<msg>",
+    ) -> OccupancyGrid:
         """Build a grid from ROS occupancy data (int8 -1 or 0..100 per cell, row 0 at the origin).
 
         Parameters
@@ -272,7 +280,7 @@ class OccupancyGrid:
         return cls(occupied, occupied | free, resolution, origin, unknown_is_occupied, name)
 
     @classmethod
-    def from_yaml(cls, path, unknown_is_occupied=True):
+    def from_yaml(cls, path: str | Path, unknown_is_occupied: bool = True) -> OccupancyGrid:
         """Load a ROS map_server map: a YAML file and the PGM or PNG image it names.
 
         Honours ``image`` (relative to the YAML), ``resolution``, ``origin`` (yaw included), ``negate``,
@@ -328,14 +336,14 @@ class OccupancyGrid:
         occupied, known = _classify_pixels(gray[::-1], opaque[::-1], mode, bool(negate), occupied_thresh, free_thresh)
         return cls(occupied, known, resolution, [float(v) for v in origin], unknown_is_occupied, name=str(path))
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (
             f"OccupancyGrid({self.name!r}, {self.width}x{self.height} cells, {self.resolution} m/cell, "
             f"origin={self.origin.tolist()})"
         )
 
 
-def _read_yaml_mapping(path):
+def _read_yaml_mapping(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -353,25 +361,25 @@ def _read_yaml_mapping(path):
     return meta
 
 
-def _is_number(value):
+def _is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _number(path, meta, key):
+def _number(path: Path, meta: dict[str, Any], key: str) -> float:
     value = meta[key]
     if not _is_number(value):
         raise MapFileError(path, key, f"expected a number, got {value!r}")
     return float(value)
 
 
-def _threshold(path, meta, key):
+def _threshold(path: Path, meta: dict[str, Any], key: str) -> float:
     value = _number(path, meta, key)
     if not 0.0 <= value <= 1.0:
         raise MapFileError(path, key, f"expected a number in [0, 1], got {value}")
     return value
 
 
-def _read_gray_image(yaml_path, image_path):
+def _read_gray_image(yaml_path: Path, image_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read an 8-bit image, top row first, as map_server sees it.
 
     Returns the mean of all channels (trinary and raw modes average alpha in, as map_server does), the mean of the
@@ -403,7 +411,9 @@ def _read_gray_image(yaml_path, image_path):
     return pixels.mean(axis=-1), colour.mean(axis=-1), opaque
 
 
-def _classify_pixels(gray, opaque, mode, negate, occupied_thresh, free_thresh):
+def _classify_pixels(
+    gray: np.ndarray, opaque: np.ndarray, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Apply map_server's pixel rules; returns boolean ``occupied`` and ``known`` arrays."""
     if mode == "raw":
         percent = np.rint(gray)
@@ -421,51 +431,26 @@ def _classify_pixels(gray, opaque, mode, negate, occupied_thresh, free_thresh):
     return occupied, occupied | free
 
 
-class MapNotFoundError(FileNotFoundError):
-    """No map of that name on the search path; the message lists the folders searched."""
-
-
-def map_search_path():
-    """The folders searched for a map name, in order: the project's ``maps/``, then ``$RACESIM_MAP_PATH``."""
-    extra = [Path(p) for p in os.environ.get(MAP_PATH_VARIABLE, "").split(os.pathsep) if p]
-    return [PROJECT_MAPS_DIR, *extra]
-
-
-def find_map(name_or_path):
-    """Resolve a map name or path to the path of its YAML file.
+def load_map(name_or_path: str | Path = DEFAULT_MAP, unknown_is_occupied: bool = True) -> OccupancyGrid:
+    """Load a map by name or path; the project's own map by default.
 
     Parameters
     ----------
     name_or_path : str or Path
-        A YAML path, or a bare map name looked up on :func:`map_search_path`.
+        A map_server YAML path, or a map name on the search path (see
+        :func:`~localization.map_search.find_map`).
+    unknown_is_occupied : bool
+        See :class:`OccupancyGrid`.
 
     Returns
     -------
-    Path
+    OccupancyGrid
 
     Raises
     ------
     MapNotFoundError
-        Naming every place looked in and what to pass instead.
+        No such file, or no map of that name on the search path.
+    MapFileError
+        The YAML or its image cannot be used.
     """
-    text = str(name_or_path)
-    candidate = Path(text).expanduser()
-    if candidate.suffix in (".yaml", ".yml") or os.sep in text or (os.altsep and os.altsep in text):
-        if candidate.is_file():
-            return candidate
-        raise MapNotFoundError(f"map file {candidate} does not exist; pass the path of a map_server YAML file")
-    looked_in = []
-    for folder in map_search_path():
-        path = folder / f"{text}.yaml"
-        if path.is_file():
-            return path
-        looked_in.append(str(path))
-    raise MapNotFoundError(
-        f"no map named {text!r}: looked for " + ", ".join(looked_in) + f". Pass the path of a map YAML, or add its "
-        f"folder to the {MAP_PATH_VARIABLE} environment variable (folders separated by {os.pathsep!r})."
-    )
-
-
-def load_map(name_or_path=DEFAULT_MAP, unknown_is_occupied=True):
-    """Load a map by name or path (see :func:`find_map`); the project's own map by default."""
     return OccupancyGrid.from_yaml(find_map(name_or_path), unknown_is_occupied=unknown_is_occupied)

@@ -15,21 +15,26 @@ return new particles ``(N, 3)``. The input is never modified.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numba
 import numpy as np
+import numpy.typing as npt
 
 from localization.geometry import wrap_angle
+from localization.settings import check_settings, setting
 
-DEFAULT_NOISE = (0.1, 0.1, 0.1)
-DEFAULT_ALPHAS = (0.05, 0.05, 0.05, 0.05)
+MOTION_MODEL_NAMES = ("proportional", "odometry")
 #: Below this translation (metres) the direction of motion is undefined: rot1 is 0 and the step is a pure turn.
 MIN_TRANSLATION_M = 1e-6
 _NO_NORMALS = np.zeros((1, 3))  # stands in for the draws when a model runs deterministic
 
 
 @numba.njit(cache=True, parallel=True)
-def _move(particles, odometry, sigma, normals, noisy, out):
+def _move(
+    particles: np.ndarray, odometry: np.ndarray, sigma: np.ndarray, normals: np.ndarray, noisy: bool, out: np.ndarray
+) -> None:
     """``out[i] = particles[i] (+) (odometry + sigma * normals[i])`` (no noise unless ``noisy``), heading wrapped."""
     for i in numba.prange(particles.shape[0]):
         dx, dy, dtheta = odometry[0], odometry[1], odometry[2]
@@ -45,7 +50,7 @@ def _move(particles, odometry, sigma, normals, noisy, out):
         out[i, 2] = theta - 2.0 * math.pi * math.floor((theta + math.pi) / (2.0 * math.pi))
 
 
-def _non_negative_numbers(value, name, length):
+def _non_negative_numbers(value: Iterable[float], name: str, length: int) -> tuple[float, ...]:
     """``value`` as a tuple of ``length`` non-negative finite floats, or a ValueError naming ``name``."""
     try:
         numbers = tuple(float(v) for v in value)
@@ -56,7 +61,7 @@ def _non_negative_numbers(value, name, length):
     return numbers
 
 
-def _check_generator(rng):
+def _check_generator(rng: object) -> np.random.Generator:
     if rng is None:
         return np.random.default_rng()
     if not isinstance(rng, np.random.Generator):
@@ -64,14 +69,14 @@ def _check_generator(rng):
     return rng
 
 
-def _check_particles(particles):
+def _check_particles(particles: npt.ArrayLike) -> np.ndarray:
     particles = np.asarray(particles, dtype=float)
     if particles.ndim != 2 or particles.shape[1] != 3:
         raise ValueError(f"particles must have shape (N, 3) [x, y, theta], got shape {particles.shape}")
     return particles
 
 
-def _check_odometry(odometry):
+def _check_odometry(odometry: npt.ArrayLike) -> np.ndarray:
     odometry = np.asarray(odometry, dtype=float)
     if odometry.shape != (3,):
         raise ValueError(f"odometry must have shape (3,) [dx, dy, dtheta], got shape {odometry.shape}")
@@ -79,6 +84,43 @@ def _check_odometry(odometry):
     if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dtheta)):
         raise ValueError(f"odometry must be finite, got {odometry.tolist()}")
     return odometry
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Which motion model moves the particles, and its noise: one source for every default."""
+
+    motion_model: str = setting(
+        "proportional",
+        "proportional (the lab's MotionModel) or odometry (Probabilistic Robotics' OdometryMotionModel)",
+        choices=MOTION_MODEL_NAMES,
+    )
+    motion_noise: tuple = setting(
+        (0.1, 0.1, 0.1),
+        "proportional model: noise std per unit of displacement in x, y, theta",
+        "m/m, m/m, rad/rad",
+        minimum=0.0,
+    )
+    motion_noise_floor: tuple = setting(
+        (0.002, 0.002, 0.002),
+        "proportional model: noise std added at every odometry step in x, y, theta",
+        "m, m, rad",
+        minimum=0.0,
+    )
+    odometry_alphas: tuple = setting(
+        (0.05, 0.005, 0.05, 0.005),
+        "odometry model: alpha1..alpha4, variance coefficients (rotation from rotation, rotation from "
+        "translation, translation from translation, translation from rotation)",
+        "rad^2/rad^2, rad^2/m^2, m^2/m^2, m^2/rad^2",
+        minimum=0.0,
+    )
+    deterministic: bool = setting(False, "if true, the motion model adds no noise")
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+DEFAULTS = MotionConfig()
 
 
 class MotionModel:
@@ -93,14 +135,15 @@ class MotionModel:
     ----------
     noise : sequence of 3 float, optional
         ``(kx, ky, ktheta)``, dimensionless: the noise standard deviation per unit of displacement in that
-        dimension (metres per metre, radians per radian).
+        dimension (metres per metre, radians per radian); ``MotionConfig.motion_noise`` when omitted.
     deterministic : bool, optional
         If True, no noise is drawn and the particles move by exactly the odometry.
     rng : numpy.random.Generator, optional
         Source of every draw; ``None`` means ``np.random.default_rng()`` (unseeded).
     noise_floor : sequence of 3 float, optional
         ``(x_m, y_m, theta_rad)``: standard deviation added in every step whatever the displacement, so that a
-        car at rest still diffuses. Metres, metres, radians per step.
+        car at rest still diffuses. Metres, metres, radians per step; ``MotionConfig.motion_noise_floor`` when
+        omitted.
 
     Attributes
     ----------
@@ -117,33 +160,39 @@ class MotionModel:
         If ``noise`` or ``noise_floor`` is not three non-negative finite numbers.
     """
 
-    def __init__(self, noise=DEFAULT_NOISE, deterministic=False, rng=None, noise_floor=(0.0, 0.0, 0.0)):
-        self.noise = noise
-        self.noise_floor = noise_floor
+    def __init__(
+        self,
+        noise: tuple | None = None,
+        deterministic: bool = DEFAULTS.deterministic,
+        rng: np.random.Generator | None = None,
+        noise_floor: tuple | None = None,
+    ) -> None:
+        self.noise = DEFAULTS.motion_noise if noise is None else noise
+        self.noise_floor = DEFAULTS.motion_noise_floor if noise_floor is None else noise_floor
         self.deterministic = deterministic
         self.rng = _check_generator(rng)
 
     @property
-    def noise(self):
+    def noise(self) -> tuple[float, ...]:
         """``(kx, ky, ktheta)``: noise standard deviation per unit of displacement, dimensionless."""
         return self._noise
 
     @noise.setter
-    def noise(self, value):
+    def noise(self, value: Iterable[float]) -> None:
         self._noise = _non_negative_numbers(value, "noise", 3)
         self._noise_array = np.array(self._noise)
 
     @property
-    def noise_floor(self):
+    def noise_floor(self) -> tuple[float, ...]:
         """``(x_m, y_m, theta_rad)``: noise standard deviation added in every step."""
         return self._noise_floor
 
     @noise_floor.setter
-    def noise_floor(self, value):
+    def noise_floor(self, value: Iterable[float]) -> None:
         self._noise_floor = _non_negative_numbers(value, "noise_floor", 3)
         self._floor_array = np.array(self._noise_floor)
 
-    def sigma(self, odometry):
+    def sigma(self, odometry: npt.ArrayLike) -> np.ndarray:
         """Standard deviation of the noise for one odometry step.
 
         Parameters
@@ -158,10 +207,10 @@ class MotionModel:
         """
         return self._sigma(_check_odometry(odometry))
 
-    def _sigma(self, odometry):
+    def _sigma(self, odometry: np.ndarray) -> np.ndarray:
         return np.abs(odometry) * self._noise_array + self._floor_array
 
-    def evaluate(self, particles, odometry):
+    def evaluate(self, particles: npt.ArrayLike, odometry: npt.ArrayLike) -> np.ndarray:
         """Move the particles by one odometry step, with noise unless ``deterministic``.
 
         Parameters
@@ -216,7 +265,8 @@ class OdometryMotionModel:
     ----------
     alphas : sequence of 4 float, optional
         ``(a1, a2, a3, a4)``: a1 rad^2/rad^2 (rotation from rotation), a2 rad^2/m^2 (rotation from
-        translation), a3 m^2/m^2 (translation from translation), a4 m^2/rad^2 (translation from rotation).
+        translation), a3 m^2/m^2 (translation from translation), a4 m^2/rad^2 (translation from rotation);
+        ``MotionConfig.odometry_alphas`` when omitted.
     deterministic : bool, optional
         If True, no noise is drawn.
     rng : numpy.random.Generator, optional
@@ -236,22 +286,27 @@ class OdometryMotionModel:
         If ``alphas`` is not four non-negative finite numbers.
     """
 
-    def __init__(self, alphas=DEFAULT_ALPHAS, deterministic=False, rng=None):
-        self.alphas = alphas
+    def __init__(
+        self,
+        alphas: tuple | None = None,
+        deterministic: bool = DEFAULTS.deterministic,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        self.alphas = DEFAULTS.odometry_alphas if alphas is None else alphas
         self.deterministic = deterministic
         self.rng = _check_generator(rng)
 
     @property
-    def alphas(self):
+    def alphas(self) -> tuple[float, ...]:
         """``(a1, a2, a3, a4)``, the book's noise parameters (variance coefficients)."""
         return self._alphas
 
     @alphas.setter
-    def alphas(self, value):
+    def alphas(self, value: Iterable[float]) -> None:
         self._alphas = _non_negative_numbers(value, "alphas", 4)
 
     @staticmethod
-    def decompose(odometry):
+    def decompose(odometry: npt.ArrayLike) -> tuple[float, float, float]:
         """Split body-frame odometry into ``(rot1, trans, rot2)``.
 
         Parameters
@@ -274,7 +329,7 @@ class OdometryMotionModel:
             rot1 = math.atan2(dy, dx)
         return rot1, trans, wrap_angle(dtheta - rot1)
 
-    def evaluate(self, particles, odometry):
+    def evaluate(self, particles: npt.ArrayLike, odometry: npt.ArrayLike) -> np.ndarray:
         """Move the particles by one odometry step; the contract of :meth:`MotionModel.evaluate`."""
         particles = _check_particles(particles)
         rot1, trans, rot2 = self.decompose(odometry)
@@ -302,3 +357,15 @@ class OdometryMotionModel:
         moved[:, 1] = particles[:, 1] + trans_hat * np.sin(heading)
         moved[:, 2] = wrap_angle(heading + rot2_hat)
         return moved
+
+
+AnyMotionModel = MotionModel | OdometryMotionModel
+
+
+def motion_model_from_config(config: MotionConfig, rng: np.random.Generator | None = None) -> AnyMotionModel:
+    """The motion model ``config.motion_model`` names, with the config's noise and ``rng``."""
+    if config.motion_model == "odometry":
+        return OdometryMotionModel(config.odometry_alphas, deterministic=config.deterministic, rng=rng)
+    return MotionModel(
+        config.motion_noise, deterministic=config.deterministic, rng=rng, noise_floor=config.motion_noise_floor
+    )

@@ -66,25 +66,25 @@ class TwistIntegrator:
         If ``max_dt`` is not a positive finite number.
     """
 
-    def __init__(self, max_dt=DEFAULT_MAX_DT):
+    def __init__(self, max_dt: float = DEFAULT_MAX_DT) -> None:
         max_dt = float(max_dt)
         if not (math.isfinite(max_dt) and max_dt > 0.0):
             raise ValueError(f"max_dt must be a positive finite number of seconds, got {max_dt!r}")
         self.max_dt = max_dt
-        self._previous_stamp = None
-        self._message_stamp = None  # stamp of the latest message; _previous_stamp may be ahead of it (advance)
-        self._twist = None
+        self._previous_stamp: float | None = None
+        self._message_stamp: float | None = None  # latest message's stamp; _previous_stamp may be ahead (advance)
+        self._twist: tuple[float, float, float] | None = None
 
     @property
-    def previous_stamp(self):
+    def previous_stamp(self) -> float | None:
         """Stamp (s) of the last message integrated from, or None before the first one."""
         return self._previous_stamp
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the previous stamp: the next message starts the stream again."""
         self._previous_stamp = self._message_stamp = self._twist = None
 
-    def advance(self, stamp):
+    def advance(self, stamp: float) -> OdometryStep:
         """Integrate the latest message's twist from where integration stands up to ``stamp`` (seconds).
 
         Returns
@@ -102,7 +102,7 @@ class TwistIntegrator:
         odometry.flags.writeable = False
         return OdometryStep(odometry, None)
 
-    def step(self, stamp, vx, vy, omega):
+    def step(self, stamp: float, vx: float, vy: float, omega: float) -> OdometryStep:
         """Turn one twist message into an odometry step.
 
         Parameters
@@ -131,7 +131,7 @@ class TwistIntegrator:
             )
         stamp, vx, vy, omega = values
         previous = self._previous_stamp
-        late = self._message_stamp is not None and self._message_stamp < stamp <= previous
+        late = previous is not None and self._message_stamp is not None and self._message_stamp < stamp <= previous
         if previous is None or late:
             # The first message; or one whose stretch advance() has already extrapolated.
             self._previous_stamp = stamp if previous is None else previous

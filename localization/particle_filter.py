@@ -16,33 +16,58 @@ from __future__ import annotations
 
 import math
 import threading
+from typing import Any
 
 import numba
 import numpy as np
 
 from localization.config import FilterConfig
 from localization.geometry import wrap_angle
-from localization.motion_model import MotionModel, OdometryMotionModel
+from localization.map import OccupancyGrid
+from localization.motion_model import AnyMotionModel, motion_model_from_config
+from localization.pose_estimate import PoseEstimate
 from localization.resampling import RESAMPLERS, effective_sample_size
 from localization.sensor_model import SensorModel
 
+_MEAN_CHUNKS = 16
+"""The weighted mean sums particles in this many fixed chunks, so that its bits do not depend on numba's thread
+count."""
+
 
 @numba.njit(cache=True, parallel=True)
-def _weighted_pose_mean(particles, weights):
-    """Weighted mean position and weighted circular mean heading in ``[-pi, pi)`` of ``(N, 3)`` particles."""
+def _weighted_pose_mean(particles: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted mean position and weighted circular mean heading in ``[-pi, pi)`` of ``(N, 3)`` particles.
+
+    Each of :data:`_MEAN_CHUNKS` fixed chunks is summed in order on one thread and the chunks are added in order,
+    so any number of threads gives the same bits.
+    """
+    n = particles.shape[0]
+    size = (n + _MEAN_CHUNKS - 1) // _MEAN_CHUNKS
+    partial = np.zeros((_MEAN_CHUNKS, 4))
+    for chunk in numba.prange(_MEAN_CHUNKS):
+        x = y = c = s = 0.0
+        for i in range(chunk * size, min(n, (chunk + 1) * size)):
+            w = weights[i]
+            x += w * particles[i, 0]
+            y += w * particles[i, 1]
+            c += w * math.cos(particles[i, 2])
+            s += w * math.sin(particles[i, 2])
+        partial[chunk, 0] = x
+        partial[chunk, 1] = y
+        partial[chunk, 2] = c
+        partial[chunk, 3] = s
     x = y = c = s = 0.0
-    for i in numba.prange(particles.shape[0]):
-        w = weights[i]
-        x += w * particles[i, 0]
-        y += w * particles[i, 1]
-        c += w * math.cos(particles[i, 2])
-        s += w * math.sin(particles[i, 2])
+    for chunk in range(_MEAN_CHUNKS):
+        x += partial[chunk, 0]
+        y += partial[chunk, 1]
+        c += partial[chunk, 2]
+        s += partial[chunk, 3]
     heading = math.atan2(s, c)
     return np.array([x, y, -math.pi if heading >= math.pi else heading])
 
 
 @numba.njit(cache=True)
-def _weighted_covariance(particles, weights, mean):
+def _weighted_covariance(particles: np.ndarray, weights: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """Weighted covariance ``(3, 3)`` of ``(N, 3)`` particles about ``mean``, heading residuals wrapped."""
     out = np.zeros((3, 3))
     residual = np.empty(3)
@@ -57,21 +82,17 @@ def _weighted_covariance(particles, weights, mean):
 
 
 @numba.njit(cache=True)
-def _weight_within(particles, weights, radius):
-    """Total weight of the particles within ``radius`` of their weighted mean position."""
-    cx = cy = 0.0
-    for i in range(particles.shape[0]):
-        cx += weights[i] * particles[i, 0]
-        cy += weights[i] * particles[i, 1]
+def _weight_within(particles: np.ndarray, weights: np.ndarray, centre: np.ndarray, radius: float) -> float:
+    """Total weight of the particles within ``radius`` of the position ``centre[:2]``."""
     total = 0.0
     for i in range(particles.shape[0]):
-        if math.hypot(particles[i, 0] - cx, particles[i, 1] - cy) <= radius:
+        if math.hypot(particles[i, 0] - centre[0], particles[i, 1] - centre[1]) <= radius:
             total += weights[i]
     return total
 
 
 @numba.njit(cache=True)
-def _posterior_weights(log_prior, log_likelihood, out):
+def _posterior_weights(log_prior: np.ndarray, log_likelihood: np.ndarray, out: np.ndarray) -> float:
     """Normalised ``exp(log_prior + log_likelihood)`` into ``out``; NaN counts as -inf.
 
     Returns the log of the normaliser, ``log sum exp(log_prior + log_likelihood)``: -inf when no particle has a
@@ -95,7 +116,7 @@ def _posterior_weights(log_prior, log_likelihood, out):
     return peak + math.log(total)
 
 
-def _logsumexp(values):
+def _logsumexp(values: np.ndarray) -> float:
     """``log(sum(exp(values)))`` without overflow; -inf when every value is -inf (lighter than scipy's)."""
     peak = np.max(values)
     if not np.isfinite(peak):
@@ -118,15 +139,23 @@ class ParticleFilter:
         Model objects to use instead of those built from the settings; any object with the same ``evaluate`` /
         ``log_likelihood`` interface.
     config : FilterConfig, optional
-        All the settings at once, instead of ``num_particles`` and ``**params`` (its ``motion_model`` field names
-        the model to build, which the ``motion_model`` argument cannot).
+        All the settings at once, instead of ``num_particles`` and ``**params`` (its ``motion_model`` setting
+        names the model to build, which the ``motion_model`` argument cannot).
     **params
-        Any field of :class:`~localization.config.FilterConfig` except ``motion_model``.
+        Any setting of :class:`~localization.config.FilterConfig` by its flat name, except ``motion_model``.
     """
 
     def __init__(
-        self, grid, num_particles=None, rng=None, motion_model=None, sensor_model=None, *, config=None, **params
-    ):
+        self,
+        grid: OccupancyGrid,
+        num_particles: int | None = None,
+        rng: np.random.Generator | None = None,
+        motion_model: Any = None,
+        sensor_model: Any = None,
+        *,
+        config: FilterConfig | None = None,
+        **params: Any,
+    ) -> None:
         if config is None:
             if num_particles is not None:
                 params["num_particles"] = num_particles
@@ -138,46 +167,40 @@ class ParticleFilter:
         if rng is None:
             rng = np.random.default_rng(None if config.seed < 0 else config.seed)
         self.rng = rng
-        self.motion_model = motion_model or self._build_motion_model()
-        self.sensor_model = sensor_model or SensorModel(grid, **config.sensor_model_settings())
-        self._resample = RESAMPLERS[config.resampler]
+        self.motion_model: AnyMotionModel = motion_model or motion_model_from_config(config.motion, rng)
+        self.sensor_model: SensorModel = sensor_model or SensorModel(grid, config.sensor)
+        self._resample = RESAMPLERS[config.resampling.resampler]
         self._lock = threading.RLock()
         if not grid.free.any():
             raise ValueError(f"{grid.name}: the map has no free cell to put particles in")
-        self._beam_cache = (None, None)
-        self._log_w_slow = self._log_w_fast = None
+        self._beam_cache: tuple[tuple[int, float, float] | None, np.ndarray | None] = (None, None)
+        self._log_w_slow: float | None = None
+        self._log_w_fast: float | None = None
         self.last_injected = 0
-        self._belief = None  # weights for the estimate when they differ from _weights (after an injection)
+        # Weights for the estimate when they differ from _weights (after an injection).
+        self._belief: np.ndarray | None = None
         n = config.num_particles
         self._particles = np.zeros((n, 3))
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
 
-    def _build_motion_model(self):
-        config = self.config
-        if config.motion_model == "odometry":
-            return OdometryMotionModel(config.odometry_alphas, deterministic=config.deterministic, rng=self.rng)
-        return MotionModel(
-            config.motion_noise, deterministic=config.deterministic, rng=self.rng, noise_floor=config.motion_noise_floor
-        )
-
     @property
-    def num_particles(self):
+    def num_particles(self) -> int:
         return self.config.num_particles
 
     @property
-    def particles(self):
+    def particles(self) -> np.ndarray:
         """Particle poses ``(N, 3)``, a copy."""
         with self._lock:
             return self._particles.copy()
 
     @property
-    def weights(self):
+    def weights(self) -> np.ndarray:
         """Normalised particle weights ``(N,)``, a copy."""
         with self._lock:
             return self._weights.copy()
 
-    def initialize(self, pose, std=None, covariance=None):
+    def initialize(self, pose: Any, std: Any = None, covariance: Any = None) -> None:
         """Draw the particles around a pose.
 
         Parameters
@@ -211,12 +234,12 @@ class ParticleFilter:
                 offsets = self.rng.standard_normal((n, 3)) * std
             self._set_particles(pose + offsets)
 
-    def initialize_global(self):
+    def initialize_global(self) -> None:
         """Spread the particles uniformly over free space with uniform headings (global localisation)."""
         with self._lock:
             self._set_particles(self.grid.sample_free_poses(self.num_particles, self.rng))
 
-    def set_particles(self, particles, weights=None):
+    def set_particles(self, particles: Any, weights: Any = None) -> None:
         """Replace the particle set (e.g. to restore a saved belief).
 
         Parameters
@@ -238,7 +261,7 @@ class ParticleFilter:
                 self._weights_uniform = False
                 self._belief = None
 
-    def _set_particles(self, particles):
+    def _set_particles(self, particles: np.ndarray) -> None:
         n = self.num_particles
         particles[:, 2] = wrap_angle(particles[:, 2])
         self._particles = particles
@@ -247,7 +270,7 @@ class ParticleFilter:
         self._belief = None
         self._log_w_slow = self._log_w_fast = None
 
-    def predict(self, odometry):
+    def predict(self, odometry: Any) -> None:
         """Move every particle by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
 
         Raises
@@ -261,8 +284,8 @@ class ParticleFilter:
         with self._lock:
             self._particles = self.motion_model.evaluate(self._particles, odometry)
 
-    def update(self, ranges, angles):
-        """Weight the particles by a lidar scan and resample.
+    def update(self, ranges: Any, angles: Any) -> np.ndarray:
+        """Weight the particles by a lidar scan and resample: :meth:`weigh`, then :meth:`estimate`.
 
         Parameters
         ----------
@@ -277,6 +300,19 @@ class ParticleFilter:
         ndarray, shape (3,)
             The pose estimate after the update.
         """
+        with self._lock:
+            self.weigh(ranges, angles)
+            return self._estimate()
+
+    def weigh(self, ranges: Any, angles: Any) -> None:
+        """Weight the particles by a lidar scan and resample, as :meth:`update` does, without the estimate.
+
+        Raises
+        ------
+        ValueError
+            If the ranges and angles differ in shape or are empty, or an angle is not finite; the particles are
+            left as they were.
+        """
         ranges = np.asarray(ranges, dtype=float)
         angles = np.asarray(angles, dtype=float)
         if ranges.shape != angles.shape or ranges.ndim != 1 or ranges.size == 0:
@@ -287,17 +323,16 @@ class ParticleFilter:
         with self._lock:
             log_likelihood = self.sensor_model.log_likelihood(self._particles, ranges[beams], angles[beams])
             self._weigh(log_likelihood, beam_count=beams.size)
-            return self._estimate()
 
-    def _beams_for(self, angles):
+    def _beams_for(self, angles: np.ndarray) -> np.ndarray:
         key = (angles.size, angles[0], angles[-1])
         cached_key, beams = self._beam_cache
-        if cached_key != key:
+        if cached_key != key or beams is None:
             beams = self.sensor_model.select_beams(angles)
             self._beam_cache = (key, beams)
         return beams
 
-    def _weigh(self, log_likelihood, beam_count):
+    def _weigh(self, log_likelihood: np.ndarray, beam_count: int) -> None:
         n = self.num_particles
         if self._weights_uniform:
             log_prior = np.full(n, -math.log(n))
@@ -311,13 +346,14 @@ class ParticleFilter:
         self._weights = posterior
         self._weights_uniform = False
         self._belief = None
-        wants_resample = self.config.resample_when == "always" or (
-            effective_sample_size(posterior) < self.config.ess_threshold * n
+        resampling = self.config.resampling
+        wants_resample = resampling.resample_when == "always" or (
+            effective_sample_size(posterior) < resampling.ess_threshold * n
         )
         if wants_resample or inject > 0:
             self._resample_particles(inject)
 
-    def _injection_probability(self, log_prior, log_likelihood, beam_count):
+    def _injection_probability(self, log_prior: np.ndarray, log_likelihood: np.ndarray, beam_count: int) -> float:
         """Augmented MCL on the per-beam likelihood, so that the rates do not depend on the number of beams."""
         scale = self.sensor_model.squash_exponent * max(beam_count, 1)
         per_beam = np.nan_to_num(log_likelihood, nan=-np.inf) / scale
@@ -329,7 +365,7 @@ class ParticleFilter:
         self._log_w_fast = np.logaddexp(np.log1p(-a_fast) + self._log_w_fast, np.log(a_fast) + log_w_avg)
         return max(0.0, 1.0 - float(np.exp(self._log_w_fast - self._log_w_slow)))
 
-    def _resample_particles(self, inject_probability):
+    def _resample_particles(self, inject_probability: float) -> None:
         n = self.num_particles
         particles = np.take(self._particles, self._resample(self._weights, self.rng), axis=0)
         injected = int(self.rng.binomial(n, inject_probability)) if inject_probability > 0 else 0
@@ -348,7 +384,7 @@ class ParticleFilter:
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
 
-    def estimate(self):
+    def estimate(self) -> np.ndarray:
         """The pose estimate ``[x, y, theta]``: weighted mean position and weighted circular mean heading.
 
         Particles injected by recovery at the last update, not yet weighed by a scan, are left out.
@@ -356,28 +392,48 @@ class ParticleFilter:
         with self._lock:
             return self._estimate()
 
-    def _estimate(self):
+    def _estimate(self) -> np.ndarray:
         return _weighted_pose_mean(self._particles, self._belief_weights())
 
-    def _belief_weights(self):
+    def _belief_weights(self) -> np.ndarray:
         """The weights of the estimate: the particle weights, with particles injected at the last update at 0."""
         return self._weights if self._belief is None else self._belief
 
-    def covariance(self):
+    def covariance(self) -> np.ndarray:
         """Weighted covariance ``(3, 3)`` of the particles about the estimate, heading residuals wrapped."""
         with self._lock:
             return _weighted_covariance(self._particles, self._belief_weights(), self._estimate())
 
-    def effective_sample_size(self):
+    def effective_sample_size(self) -> float:
         """``1 / sum(w^2)`` of the normalised weights: N for uniform weights, 1 when one particle holds all."""
         with self._lock:
             return float(1.0 / np.dot(self._weights, self._weights))  # the weights are kept normalised
 
-    def convergence(self, radius=None):
+    def convergence(self, radius: float | None = None) -> float:
         """Percentage of the particle weight within ``radius`` (default ``convergence_radius``, 0.1 m) of the mean.
 
         With uniform weights (after every resampling) this is the seed report's percentage of particles.
         """
         radius = self.config.convergence_radius if radius is None else radius
         with self._lock:
-            return 100.0 * _weight_within(self._particles, self._belief_weights(), float(radius))
+            return 100.0 * _weight_within(self._particles, self._belief_weights(), self._estimate(), float(radius))
+
+    def pose_estimate(self, stamp_ns: int = 0) -> PoseEstimate:
+        """The estimate with its covariance, convergence and effective sample size, from one weighted mean.
+
+        Parameters
+        ----------
+        stamp_ns : int, optional
+            The stamp of the scan it answers, nanoseconds.
+        """
+        with self._lock:
+            weights = self._belief_weights()
+            mean = _weighted_pose_mean(self._particles, weights)
+            return PoseEstimate(
+                stamp_ns=int(stamp_ns),
+                mean=mean,
+                covariance=_weighted_covariance(self._particles, weights, mean),
+                convergence_pct=100.0 * _weight_within(self._particles, weights, mean, self.config.convergence_radius),
+                ess=float(1.0 / np.dot(self._weights, self._weights)),
+                num_particles=self.num_particles,
+            )

@@ -21,11 +21,15 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numba
 import numpy as np
+import numpy.typing as npt
 
-RANGE_METHODS = ("exact", "ray_marching", "lookup")
+if TYPE_CHECKING:
+    from localization.map import OccupancyGrid
+
 DEFAULT_THETA_DISCRETIZATION = 500
 LOOKUP_CACHE_VARIABLE = "LOCALIZATION_CACHE_DIR"
 LOOKUP_FORMAT_VERSION = 1
@@ -36,12 +40,12 @@ _MARCH_SAFETY_CELLS = math.sqrt(2.0)
 
 
 @numba.njit(cache=True, inline="always")
-def _outside(width, height, ix, iy):
+def _outside(width: int, height: int, ix: int, iy: int) -> bool:
     return ix < 0 or iy < 0 or ix >= width or iy >= height
 
 
 @numba.njit(cache=True)
-def cast_exact(blocked, gx, gy, theta, max_cells):
+def cast_exact(blocked: np.ndarray, gx: float, gy: float, theta: float, max_cells: float) -> float:
     """Distance in cells from grid point ``(gx, gy)`` along heading ``theta`` to the first blocked or outside cell.
 
     Parameters
@@ -99,7 +103,7 @@ def cast_exact(blocked, gx, gy, theta, max_cells):
 
 
 @numba.njit(cache=True)
-def cast_marching(distance_cells, gx, gy, theta, max_cells):
+def cast_marching(distance_cells: np.ndarray, gx: float, gy: float, theta: float, max_cells: float) -> float:
     """Sphere tracing on a distance field (in cells); same contract as :func:`cast_exact`.
 
     Far from walls the ray advances by the distance-field value less a safety margin, which can never cross a
@@ -132,7 +136,7 @@ def cast_marching(distance_cells, gx, gy, theta, max_cells):
 
 
 @numba.njit(cache=True, inline="always")
-def lookup_row(free_index, gx, gy):
+def lookup_row(free_index: np.ndarray, gx: float, gy: float) -> int:
     """Row of the lookup table for the free cell holding grid point ``(gx, gy)``; -1 if blocked or off the map."""
     height, width = free_index.shape
     ix = math.floor(gx)
@@ -143,14 +147,14 @@ def lookup_row(free_index, gx, gy):
 
 
 @numba.njit(cache=True, inline="always")
-def heading_bins(theta, bins_per_radian, n_bins):
+def heading_bins(theta: float, bins_per_radian: float, n_bins: int) -> float:
     """A grid-frame heading in units of table bins, wrapped to ``[0, n_bins)``."""
     base = theta * bins_per_radian
     return base - math.floor(base / n_bins) * n_bins
 
 
 @numba.njit(cache=True, inline="always")
-def lookup_column(base_bins, beam_bins, n_bins):
+def lookup_column(base_bins: float, beam_bins: float, n_bins: int) -> int:
     """Nearest table column for a beam ``beam_bins`` (in ``[-n_bins, n_bins)``) off a heading ``base_bins``."""
     k = math.floor(base_bins + beam_bins + 0.5)
     if k >= n_bins:
@@ -161,7 +165,14 @@ def lookup_column(base_bins, beam_bins, n_bins):
 
 
 @numba.njit(cache=True, parallel=True)
-def _ranges_exact(blocked, grid_poses, angles, max_cells, resolution, out):
+def _ranges_exact(
+    blocked: np.ndarray,
+    grid_poses: np.ndarray,
+    angles: np.ndarray,
+    max_cells: float,
+    resolution: float,
+    out: np.ndarray,
+) -> None:
     n_beams = angles.shape[0]
     for i in numba.prange(grid_poses.shape[0] * n_beams):
         p = i // n_beams
@@ -171,7 +182,14 @@ def _ranges_exact(blocked, grid_poses, angles, max_cells, resolution, out):
 
 
 @numba.njit(cache=True, parallel=True)
-def _ranges_marching(distance_cells, grid_poses, angles, max_cells, resolution, out):
+def _ranges_marching(
+    distance_cells: np.ndarray,
+    grid_poses: np.ndarray,
+    angles: np.ndarray,
+    max_cells: float,
+    resolution: float,
+    out: np.ndarray,
+) -> None:
     n_beams = angles.shape[0]
     for i in numba.prange(grid_poses.shape[0] * n_beams):
         p = i // n_beams
@@ -181,7 +199,15 @@ def _ranges_marching(distance_cells, grid_poses, angles, max_cells, resolution, 
 
 
 @numba.njit(cache=True, parallel=True)
-def _ranges_lookup(table, free_index, grid_poses, beam_bins, bins_per_radian, quantum, out):
+def _ranges_lookup(
+    table: np.ndarray,
+    free_index: np.ndarray,
+    grid_poses: np.ndarray,
+    beam_bins: np.ndarray,
+    bins_per_radian: float,
+    quantum: float,
+    out: np.ndarray,
+) -> None:
     n_bins = table.shape[1]
     for p in numba.prange(grid_poses.shape[0]):
         row = lookup_row(free_index, grid_poses[p, 0], grid_poses[p, 1])
@@ -194,7 +220,14 @@ def _ranges_lookup(table, free_index, grid_poses, beam_bins, bins_per_radian, qu
 
 
 @numba.njit(cache=True, parallel=True)
-def _build_lookup_table(blocked, free_cells, n_bins, max_cells, cells_per_quantum, table):
+def _build_lookup_table(
+    blocked: np.ndarray,
+    free_cells: np.ndarray,
+    n_bins: int,
+    max_cells: float,
+    cells_per_quantum: float,
+    table: np.ndarray,
+) -> None:
     for row in numba.prange(free_cells.shape[0]):
         gx = free_cells[row, 0] + 0.5
         gy = free_cells[row, 1] + 0.5
@@ -213,16 +246,16 @@ class RangeMethod(abc.ABC):
         Range cap, metres.
     """
 
-    name = ""
+    name: ClassVar[str] = ""
 
-    def __init__(self, grid, max_range=10.0):
+    def __init__(self, grid: OccupancyGrid, max_range: float = 10.0) -> None:
         if not (math.isfinite(max_range) and max_range > 0):
             raise ValueError(f"max_range must be a positive number of metres, got {max_range!r}")
         self.grid = grid
         self.max_range = float(max_range)
         self.max_cells = self.max_range / grid.resolution
 
-    def ranges(self, poses, angles):
+    def ranges(self, poses: npt.ArrayLike, angles: npt.ArrayLike) -> np.ndarray:
         """Expected ranges of beams from sensor poses.
 
         Parameters
@@ -245,15 +278,15 @@ class RangeMethod(abc.ABC):
         return out
 
     @abc.abstractmethod
-    def _cast(self, grid_poses, angles, out):
+    def _cast(self, grid_poses: np.ndarray, angles: np.ndarray, out: np.ndarray) -> None:
         """Fill ``out`` ``(N, B)`` with ranges in metres for grid poses ``(N, 3)`` and beam angles ``(B,)``."""
 
     @property
-    def nbytes(self):
+    def nbytes(self) -> int:
         """Memory held by the method's own arrays, bytes."""
         return 0
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"{type(self).__name__}({self.grid.name!r}, max_range={self.max_range})"
 
 
@@ -262,15 +295,15 @@ class ExactRangeMethod(RangeMethod):
 
     name = "exact"
 
-    def __init__(self, grid, max_range=10.0):
+    def __init__(self, grid: OccupancyGrid, max_range: float = 10.0) -> None:
         super().__init__(grid, max_range)
         self.blocked = np.ascontiguousarray(grid.blocked)
 
-    def _cast(self, grid_poses, angles, out):
+    def _cast(self, grid_poses: np.ndarray, angles: np.ndarray, out: np.ndarray) -> None:
         _ranges_exact(self.blocked, grid_poses, angles, self.max_cells, self.grid.resolution, out)
 
     @property
-    def nbytes(self):
+    def nbytes(self) -> int:
         return self.blocked.nbytes
 
 
@@ -279,15 +312,15 @@ class RayMarchingRangeMethod(RangeMethod):
 
     name = "ray_marching"
 
-    def __init__(self, grid, max_range=10.0):
+    def __init__(self, grid: OccupancyGrid, max_range: float = 10.0) -> None:
         super().__init__(grid, max_range)
         self.distance_cells = np.ascontiguousarray(grid.distance_field / np.float32(grid.resolution))
 
-    def _cast(self, grid_poses, angles, out):
+    def _cast(self, grid_poses: np.ndarray, angles: np.ndarray, out: np.ndarray) -> None:
         _ranges_marching(self.distance_cells, grid_poses, angles, self.max_cells, self.grid.resolution, out)
 
     @property
-    def nbytes(self):
+    def nbytes(self) -> int:
         return self.distance_cells.nbytes
 
 
@@ -312,7 +345,13 @@ class LookupRangeMethod(RangeMethod):
 
     name = "lookup"
 
-    def __init__(self, grid, max_range=10.0, theta_discretization=DEFAULT_THETA_DISCRETIZATION, cache=True):
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        max_range: float = 10.0,
+        theta_discretization: int = DEFAULT_THETA_DISCRETIZATION,
+        cache: bool = True,
+    ) -> None:
         super().__init__(grid, max_range)
         if int(theta_discretization) != theta_discretization or theta_discretization < 1:
             raise ValueError(f"theta_discretization must be a positive integer, got {theta_discretization!r}")
@@ -329,19 +368,22 @@ class LookupRangeMethod(RangeMethod):
         )
         self.build_seconds = 0.0
         self.loaded_from_cache = False
-        self.table = self._load_cached() if cache else None
-        if self.table is None:
+        cached = self._load_cached() if cache else None
+        self.table: np.ndarray
+        if cached is None:
             started = time.perf_counter()
             self.table = self._build()
             self.build_seconds = time.perf_counter() - started
             if cache:
                 self.save_to_cache()
+        else:
+            self.table = cached
 
-    def save_to_cache(self):
+    def save_to_cache(self) -> None:
         """Write the table to :attr:`cache_path` atomically, so that the next start memory-maps it."""
         _save_atomically(self.cache_path, np.asarray(self.table))
 
-    def _build(self):
+    def _build(self) -> np.ndarray:
         table = np.empty((self._free_cells.shape[0], self.theta_discretization), dtype=np.uint16)
         cells_per_quantum = self.grid.resolution / self.quantum
         _build_lookup_table(
@@ -354,7 +396,7 @@ class LookupRangeMethod(RangeMethod):
         )
         return table
 
-    def _load_cached(self):
+    def _load_cached(self) -> np.ndarray | None:
         if not self.cache_path.is_file():
             return None
         try:
@@ -366,29 +408,29 @@ class LookupRangeMethod(RangeMethod):
         self.loaded_from_cache = True
         return table
 
-    def _cast(self, grid_poses, angles, out):
+    def _cast(self, grid_poses: np.ndarray, angles: np.ndarray, out: np.ndarray) -> None:
         beam_bins = self.beam_bins(angles)
         _ranges_lookup(self.table, self.free_index, grid_poses, beam_bins, self.bins_per_radian, self.quantum, out)
 
-    def beam_bins(self, angles):
+    def beam_bins(self, angles: npt.ArrayLike) -> np.ndarray:
         """Beam angles ``(B,)`` in units of table bins, wrapped to ``[-n, n)`` for :func:`lookup_column`."""
         turns = np.asarray(angles, dtype=np.float64) * self.bins_per_radian
         n = self.theta_discretization
         return np.mod(turns + n, 2 * n) - n
 
     @property
-    def nbytes(self):
+    def nbytes(self) -> int:
         return self.table.nbytes + self.free_index.nbytes
 
 
-def lookup_cache_dir():
+def lookup_cache_dir() -> Path:
     """Folder of cached lookup tables: ``$LOCALIZATION_CACHE_DIR``, else ``$XDG_CACHE_HOME/racelab``."""
     if os.environ.get(LOOKUP_CACHE_VARIABLE):
         return Path(os.environ[LOOKUP_CACHE_VARIABLE])
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "racelab"
 
 
-def _save_atomically(path, array):
+def _save_atomically(path: Path, array: np.ndarray) -> None:
     """Write ``array`` as ``.npy`` to a temporary file beside ``path`` and rename it, so readers never see a part."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
@@ -401,10 +443,14 @@ def _save_atomically(path, array):
         raise
 
 
-_METHOD_CLASSES = {cls.name: cls for cls in (ExactRangeMethod, RayMarchingRangeMethod, LookupRangeMethod)}
+RANGE_METHODS_BY_NAME: dict[str, type[RangeMethod]] = {
+    cls.name: cls for cls in (ExactRangeMethod, RayMarchingRangeMethod, LookupRangeMethod)
+}
+RANGE_METHODS = tuple(RANGE_METHODS_BY_NAME)
+"""The range methods' names, the reference first: ``("exact", "ray_marching", "lookup")``."""
 
 
-def range_method(grid, name, max_range=10.0, **options):
+def range_method(grid: OccupancyGrid, name: str, max_range: float = 10.0, **options: Any) -> RangeMethod:
     """Build a range method by name.
 
     Parameters
@@ -420,6 +466,6 @@ def range_method(grid, name, max_range=10.0, **options):
     -------
     RangeMethod
     """
-    if name not in _METHOD_CLASSES:
+    if name not in RANGE_METHODS_BY_NAME:
         raise ValueError(f"unknown range method {name!r}; expected one of {list(RANGE_METHODS)}")
-    return _METHOD_CLASSES[name](grid, max_range=max_range, **options)
+    return RANGE_METHODS_BY_NAME[name](grid, max_range=max_range, **options)

@@ -14,11 +14,16 @@ never chosen.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
+import numpy.typing as npt
+
+from localization.settings import check_settings, setting
 
 
-def _scaled(weights):
+def _scaled(weights: npt.ArrayLike) -> np.ndarray:
     """The weights as float64 divided by the largest, after checking them.
 
     Raises
@@ -40,7 +45,7 @@ def _scaled(weights):
     return w / peak
 
 
-def _cumulative(weights):
+def _cumulative(weights: npt.ArrayLike) -> tuple[np.ndarray, int]:
     """Normalised cumulative weights (exactly 1 from the last positive weight on) and that last index."""
     w = _scaled(weights)
     cumulative = np.cumsum(w)
@@ -50,7 +55,7 @@ def _cumulative(weights):
     return cumulative, last
 
 
-def _count(weights, count):
+def _count(weights: np.ndarray, count: int | None) -> int:
     n = len(weights) if count is None else count
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
         raise ValueError(f"count must be a non-negative integer or None, got {count!r}")
@@ -58,7 +63,7 @@ def _count(weights, count):
 
 
 @numba.njit(cache=True)
-def _select_sorted(weights, positions):
+def _select_sorted(weights: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """Indices for non-decreasing positions in ``[0, 1)`` of the weights' total, by one merge pass.
 
     Walks the cumulative weight alongside the positions (what ``searchsorted`` does, in O(N) and without the
@@ -82,14 +87,14 @@ def _select_sorted(weights, positions):
     return indices
 
 
-def _select(cumulative, last, positions):
+def _select(cumulative: np.ndarray, last: int, positions: np.ndarray) -> np.ndarray:
     """Index of the slice of ``cumulative`` holding each position in ``[0, 1)``."""
     indices = np.searchsorted(cumulative, positions, side="right")
     # A position that rounded up to 1.0 belongs to the last particle with weight, not past the end.
     return np.minimum(indices, last).astype(np.int64)
 
 
-def systematic(weights, rng, count=None):
+def systematic(weights: npt.ArrayLike, rng: np.random.Generator, count: int | None = None) -> np.ndarray:
     """Systematic resampling: positions ``(u + k) / count`` for one uniform ``u`` in ``[0, 1)``.
 
     Parameters
@@ -117,7 +122,7 @@ def systematic(weights, rng, count=None):
     return _select_sorted(scaled, positions)
 
 
-def stratified(weights, rng, count=None):
+def stratified(weights: npt.ArrayLike, rng: np.random.Generator, count: int | None = None) -> np.ndarray:
     """Stratified resampling: one uniform position in each stratum ``[k / count, (k + 1) / count)``.
 
     Parameters
@@ -145,7 +150,7 @@ def stratified(weights, rng, count=None):
     return _select_sorted(scaled, positions)
 
 
-def multinomial(weights, rng, count=None):
+def multinomial(weights: npt.ArrayLike, rng: np.random.Generator, count: int | None = None) -> np.ndarray:
     """Multinomial resampling: ``count`` independent draws with replacement, index ``i`` with probability ``w_i``.
 
     Parameters
@@ -173,9 +178,27 @@ def multinomial(weights, rng, count=None):
 
 
 RESAMPLERS = {"systematic": systematic, "stratified": stratified, "multinomial": multinomial}
+RESAMPLE_POLICIES = ("always", "ess")
+"""When the filter resamples: after every scan (the lab's), or when the effective sample size is low."""
 
 
-def effective_sample_size(weights):
+@dataclass(frozen=True)
+class ResamplingConfig:
+    """How and when the particle filter resamples."""
+
+    resampler: str = setting("systematic", f"resampler: {', '.join(RESAMPLERS)}", choices=tuple(RESAMPLERS))
+    resample_when: str = setting(
+        "always", "resample on every scan (always) or when the ESS is low (ess)", choices=RESAMPLE_POLICIES
+    )
+    ess_threshold: float = setting(
+        0.5, "with resample_when=ess: resample below this fraction of num_particles", above=0.0, maximum=1.0
+    )
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+def effective_sample_size(weights: npt.ArrayLike) -> float:
     """Effective sample size ``1 / sum(w_i^2)`` of the normalised weights.
 
     Parameters

@@ -14,28 +14,42 @@ logs so that any number of beams stays finite.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
 
 from localization import raycast
+from localization.map import OccupancyGrid
 from localization.raycast import LookupRangeMethod, heading_bins, lookup_column, lookup_row
+from localization.settings import check_settings, setting
 
 INVALID_RANGE_POLICIES = ("max", "drop")
 DROPPED_BEAM = -1
 
 
 @numba.njit(cache=True, inline="always")
-def _expected_px(range_m, inv_px, z_max):
+def _expected_px(range_m: float, inv_px: float, z_max: int) -> int:
     d = int(range_m * inv_px + 0.5)  # truncation rounds: ranges are never negative
     return z_max if d > z_max else d
 
 
 @numba.njit(cache=True, parallel=True)
 def _log_likelihood_lookup(
-    table, free_index, grid_poses, beam_bins, bins_per_radian, quantum, z_px, log_table, inv_px, out
-):
+    table: np.ndarray,
+    free_index: np.ndarray,
+    grid_poses: np.ndarray,
+    beam_bins: np.ndarray,
+    bins_per_radian: float,
+    quantum: float,
+    z_px: np.ndarray,
+    log_table: np.ndarray,
+    inv_px: float,
+    out: np.ndarray,
+) -> None:
     """Fused ray lookup and table scoring: the sum over beams of ``log p(z | d)`` for each pose."""
     n_bins = table.shape[1]
     z_max = log_table.shape[0] - 1
@@ -55,7 +69,9 @@ def _log_likelihood_lookup(
 
 
 @numba.njit(cache=True)
-def _lidar_grid_poses(particles, offset, origin, cos_yaw, sin_yaw, resolution):
+def _lidar_grid_poses(
+    particles: np.ndarray, offset: float, origin: np.ndarray, cos_yaw: float, sin_yaw: float, resolution: float
+) -> np.ndarray:
     """World particle poses ``(N, 3)`` to the grid poses (cells, grid heading) of lidars ``offset`` m ahead."""
     out = np.empty_like(particles)
     for i in range(particles.shape[0]):
@@ -69,7 +85,9 @@ def _lidar_grid_poses(particles, offset, origin, cos_yaw, sin_yaw, resolution):
 
 
 @numba.njit(cache=True)
-def _measured_pixels(observation, range_min, pixel_m, z_max, invalid_value):
+def _measured_pixels(
+    observation: np.ndarray, range_min: float, pixel_m: float, z_max: int, invalid_value: int
+) -> np.ndarray:
     """Ranges ``(B,)`` in metres to table rows; NaN, infinite, negative or short ranges get ``invalid_value``."""
     out = np.empty(observation.shape[0], dtype=np.int64)
     for b in range(observation.shape[0]):
@@ -82,7 +100,9 @@ def _measured_pixels(observation, range_min, pixel_m, z_max, invalid_value):
 
 
 @numba.njit(cache=True, parallel=True)
-def _log_likelihood_ranges(ranges, z_px, log_table, inv_px, out):
+def _log_likelihood_ranges(
+    ranges: np.ndarray, z_px: np.ndarray, log_table: np.ndarray, inv_px: float, out: np.ndarray
+) -> None:
     """Table scoring of ray-cast ranges ``(N, B)`` in metres: the sum over beams of ``log p(z | d)``."""
     z_max = log_table.shape[0] - 1
     for p in numba.prange(ranges.shape[0]):
@@ -94,6 +114,46 @@ def _log_likelihood_ranges(ranges, z_px, log_table, inv_px, out):
         out[p] = total
 
 
+@dataclass(frozen=True)
+class SensorConfig:
+    """The beam model's settings and how a scan is read: the lab's names and defaults, one source for each.
+
+    Distances the table works in are pixels: metres divided by ``resolution * lidar_scale_to_map_scale``.
+    """
+
+    num_beams_per_particle: int = setting(
+        100, "lidar beams scored per particle, spread evenly over the field of view", "beams", minimum=1
+    )
+    scan_field_of_view: float = setting(4.71, "field of view the scored beams are spread over", "rad", above=0.0)
+    scan_theta_discretization: int = setting(500, "heading bins of the lookup range method", "bins", minimum=1)
+    lidar_scale_to_map_scale: float = setting(1.0, "lidar metres per map metre", above=0.0)
+    lidar_offset_x: float = setting(
+        0.0, "lidar mounting offset ahead of the particle frame; 0 treats particles as lidar poses (the lab)", "m"
+    )
+    range_method: str = setting(
+        "lookup", f"ray casting method: {', '.join(raycast.RANGE_METHODS)}", choices=raycast.RANGE_METHODS
+    )
+    alpha_hit: float = setting(0.74, "mixture weight of the Gaussian hit", minimum=0.0)
+    alpha_short: float = setting(0.07, "mixture weight of short returns", minimum=0.0)
+    alpha_max: float = setting(0.07, "mixture weight of max-range returns", minimum=0.0)
+    alpha_rand: float = setting(0.12, "mixture weight of uniform random returns", minimum=0.0)
+    sigma_hit: float = setting(8.0, "standard deviation of the hit Gaussian, in table pixels", "px", above=0.0)
+    table_width: int = setting(201, "sensor model table side; z_max = table_width - 1", "px", minimum=2)
+    squash_exponent: float = setting(1.0 / 2.2, "power applied to the product of beam likelihoods", above=0.0)
+    invalid_ranges: str = setting(
+        "max",
+        "NaN, infinite, negative or too-short ranges become max-range returns (max) or are left out (drop)",
+        choices=INVALID_RANGE_POLICIES,
+    )
+    range_min: float = setting(0.0, "lidar ranges below this are invalid", "m", minimum=0.0)
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+        alphas = (self.alpha_hit, self.alpha_short, self.alpha_max, self.alpha_rand)
+        if sum(alphas) <= 0:
+            raise ValueError(f"alpha_hit, alpha_short, alpha_max, alpha_rand: expected a positive sum, got {alphas}")
+
+
 class SensorModel:
     """Beam sensor model with the lab's parameters and precomputed table.
 
@@ -101,122 +161,90 @@ class SensorModel:
     ----------
     grid : OccupancyGrid
         The map rays are cast in.
-    alpha_hit, alpha_short, alpha_max, alpha_rand : float
-        Mixture weights (lab: 0.74, 0.07, 0.07, 0.12).
-    sigma_hit : float
-        Standard deviation of ``p_hit``, pixels (lab: 8.0).
-    table_width : int
-        Table side; ``z_max = table_width - 1`` pixels (lab: 201).
-    squash_exponent : float
-        Power applied to the product over beams (lab: 1 / 2.2).
-    lidar_scale_to_map_scale : float
-        Scale between lidar metres and map metres (lab: 1.0).
-    num_beams_per_particle : int
-        Beams used per scan, spread evenly over the field of view (lab: 100).
-    scan_field_of_view : float
-        Field of view the beams are spread over, radians (lab: 4.71).
-    scan_theta_discretization : int
-        Heading bins of the ``lookup`` range method (lab: 500).
-    range_method : {"lookup", "ray_marching", "exact"}
-        How expected ranges are computed (see :mod:`localization.raycast`).
-    lidar_offset_x : float
-        The lidar's distance ahead of the particle's frame, metres; 0 treats particles as lidar poses (the lab).
-    invalid_ranges : {"max", "drop"}
-        What a NaN, infinite, negative or below-``range_min`` measurement becomes: a max-range return (``"max"``,
-        as a lidar reports no echo) or a beam left out of the product (``"drop"``).
-    range_min : float
-        Measurements below this are invalid, metres.
+    config : SensorConfig, optional
+        The settings; :class:`SensorConfig`'s defaults (the lab's) when omitted.
+    **settings
+        Any :class:`SensorConfig` field, overriding ``config`` (the lab's ``SensorModel(grid, sigma_hit=8.0)``).
+
+    Attributes
+    ----------
+    config : SensorConfig
+    z_max : int
+        Largest table row and column, pixels.
+    pixel_m : float
+        Metres per table pixel.
+    max_range : float
+        ``z_max * pixel_m``, metres: rays are cast no farther.
+    beam_angles : ndarray, shape (num_beams_per_particle,)
+        The beams' angles relative to the lidar when a scan comes already downsampled, radians.
+
+    Raises
+    ------
+    ValueError
+        For a setting of the wrong type or out of range, naming it.
     """
 
-    def __init__(
-        self,
-        grid,
-        alpha_hit=0.74,
-        alpha_short=0.07,
-        alpha_max=0.07,
-        alpha_rand=0.12,
-        sigma_hit=8.0,
-        table_width=201,
-        squash_exponent=1.0 / 2.2,
-        lidar_scale_to_map_scale=1.0,
-        num_beams_per_particle=100,
-        scan_field_of_view=4.71,
-        scan_theta_discretization=500,
-        range_method="lookup",
-        lidar_offset_x=0.0,
-        invalid_ranges="max",
-        range_min=0.0,
-    ):
-        alphas = (alpha_hit, alpha_short, alpha_max, alpha_rand)
-        if min(alphas) < 0 or sum(alphas) <= 0:
-            raise ValueError(f"sensor model alphas must be non-negative with a positive sum, got {alphas}")
-        if not sigma_hit > 0:
-            raise ValueError(f"sigma_hit must be a positive number of pixels, got {sigma_hit!r}")
-        if int(table_width) != table_width or table_width < 2:
-            raise ValueError(f"table_width must be an integer >= 2, got {table_width!r}")
-        if int(num_beams_per_particle) != num_beams_per_particle or num_beams_per_particle < 1:
-            raise ValueError(f"num_beams_per_particle must be a positive integer, got {num_beams_per_particle!r}")
-        if invalid_ranges not in INVALID_RANGE_POLICIES:
-            raise ValueError(f"invalid_ranges must be one of {list(INVALID_RANGE_POLICIES)}, got {invalid_ranges!r}")
-        if not lidar_scale_to_map_scale > 0:
-            raise ValueError(f"lidar_scale_to_map_scale must be positive, got {lidar_scale_to_map_scale!r}")
+    def __init__(self, grid: OccupancyGrid, config: SensorConfig | None = None, **settings: Any) -> None:
+        config = SensorConfig() if config is None else config
+        if settings:
+            config = dataclasses.replace(config, **settings)
+        self.config = config
         self.grid = grid
-        self.alpha_hit, self.alpha_short, self.alpha_max, self.alpha_rand = (float(a) for a in alphas)
-        self.sigma_hit = float(sigma_hit)
-        self.table_width = int(table_width)
-        self.z_max = self.table_width - 1
-        self.squash_exponent = float(squash_exponent)
-        self.lidar_scale_to_map_scale = float(lidar_scale_to_map_scale)
-        self.num_beams_per_particle = int(num_beams_per_particle)
-        self.scan_field_of_view = float(scan_field_of_view)
-        self.lidar_offset_x = float(lidar_offset_x)
-        self.invalid_ranges = invalid_ranges
-        self.range_min = float(range_min)
-        self.pixel_m = grid.resolution * self.lidar_scale_to_map_scale
+        self.z_max = config.table_width - 1
+        self.squash_exponent = config.squash_exponent
+        self.pixel_m = grid.resolution * config.lidar_scale_to_map_scale
         self.max_range = self.z_max * self.pixel_m
-        self.beam_angles = np.linspace(
-            -self.scan_field_of_view / 2, self.scan_field_of_view / 2, self.num_beams_per_particle
-        )
-        options = {"theta_discretization": scan_theta_discretization} if range_method == "lookup" else {}
-        self.range_method = raycast.range_method(grid, range_method, max_range=self.max_range, **options)
-        self.sensor_model_table = None
+        half = config.scan_field_of_view / 2
+        self.beam_angles = np.linspace(-half, half, config.num_beams_per_particle)
+        options = {"theta_discretization": config.scan_theta_discretization} if config.range_method == "lookup" else {}
+        self.range_method = raycast.range_method(grid, config.range_method, max_range=self.max_range, **options)
+        self.sensor_model_table: np.ndarray | None = None
         self.precompute_sensor_model()
 
-    def precompute_sensor_model(self):
+    def precompute_sensor_model(self) -> None:
         """Fill :attr:`sensor_model_table`: ``(table_width, table_width)``, indexed ``[z_px, d_px]``, unit columns."""
-        z = np.arange(self.table_width, dtype=float)[:, None]
-        d = np.arange(self.table_width, dtype=float)[None, :]
-        p_hit = np.exp(-0.5 * ((z - d) / self.sigma_hit) ** 2) / (self.sigma_hit * math.sqrt(2 * math.pi))
+        z = np.arange(self.config.table_width, dtype=float)[:, None]
+        d = np.arange(self.config.table_width, dtype=float)[None, :]
+        p_hit = np.exp(-0.5 * ((z - d) / self.config.sigma_hit) ** 2) / (self.config.sigma_hit * math.sqrt(2 * math.pi))
         p_hit = p_hit / p_hit.sum(axis=0, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
             p_short = np.where((z <= d) & (d > 0), 2.0 / d * (1.0 - z / d), 0.0)
         p_max = np.where(z == self.z_max, 1.0, 0.0) * np.ones_like(d)
-        p_rand = np.full((self.table_width, self.table_width), 1.0 / self.z_max)
-        table = self.alpha_hit * p_hit + self.alpha_short * p_short + self.alpha_max * p_max + self.alpha_rand * p_rand
+        p_rand = np.full((self.config.table_width, self.config.table_width), 1.0 / self.z_max)
+        table = (
+            self.config.alpha_hit * p_hit
+            + self.config.alpha_short * p_short
+            + self.config.alpha_max * p_max
+            + self.config.alpha_rand * p_rand
+        )
         self.sensor_model_table = table / table.sum(axis=0, keepdims=True)
         # float32 halves the table to 160 kB so that it stays in the L2 cache of the scoring loop.
         self._log_table = np.log(np.maximum(self.sensor_model_table, np.finfo(np.float32).tiny)).astype(np.float32)
 
-    def measured_pixels(self, observation):
+    def measured_pixels(self, observation: np.ndarray) -> np.ndarray:
         """Measured ranges ``(B,)`` in metres to table rows ``(B,)`` int64; invalid beams per ``invalid_ranges``.
 
         Invalid beams (NaN, infinite, negative, below ``range_min``) become ``z_max`` or ``-1`` (dropped).
         """
         observation = np.asarray(observation, dtype=float).reshape(-1)
-        invalid = self.z_max if self.invalid_ranges == "max" else DROPPED_BEAM
-        return _measured_pixels(observation, float(self.range_min), float(self.pixel_m), int(self.z_max), invalid)
+        invalid = self.z_max if self.config.invalid_ranges == "max" else DROPPED_BEAM
+        return _measured_pixels(
+            observation, float(self.config.range_min), float(self.pixel_m), int(self.z_max), invalid
+        )
 
-    def lidar_poses(self, particles):
+    def lidar_poses(self, particles: np.ndarray) -> np.ndarray:
         """Particle poses ``(N, 3)`` to the lidar's poses ``lidar_offset_x`` ahead of them, ``(N, 3)``."""
         particles = np.atleast_2d(np.asarray(particles, dtype=float))
-        if self.lidar_offset_x == 0.0:
+        if self.config.lidar_offset_x == 0.0:
             return particles
         lidar = particles.copy()
-        lidar[:, 0] += self.lidar_offset_x * np.cos(particles[:, 2])
-        lidar[:, 1] += self.lidar_offset_x * np.sin(particles[:, 2])
+        lidar[:, 0] += self.config.lidar_offset_x * np.cos(particles[:, 2])
+        lidar[:, 1] += self.config.lidar_offset_x * np.sin(particles[:, 2])
         return lidar
 
-    def log_likelihood(self, particles, observation, angles=None):
+    def log_likelihood(
+        self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
+    ) -> np.ndarray:
         """Squashed log-likelihood of a scan at each particle.
 
         Parameters
@@ -244,7 +272,7 @@ class SensorModel:
             grid = self.grid
             particles = np.ascontiguousarray(np.atleast_2d(np.asarray(particles, dtype=float)))
             grid_poses = _lidar_grid_poses(
-                particles, self.lidar_offset_x, grid.origin, grid.cos_yaw, grid.sin_yaw, grid.resolution
+                particles, self.config.lidar_offset_x, grid.origin, grid.cos_yaw, grid.sin_yaw, grid.resolution
             )
             out = np.empty(grid_poses.shape[0])
             _log_likelihood_lookup(
@@ -266,7 +294,7 @@ class SensorModel:
             _log_likelihood_ranges(ranges, z_px, self._log_table, inv_px, out)
         return out * self.squash_exponent
 
-    def evaluate(self, particles, observation):
+    def evaluate(self, particles: np.ndarray, observation: np.ndarray) -> np.ndarray:
         """The lab's sensor model: the squashed product of beam likelihoods at each particle.
 
         Parameters
@@ -283,7 +311,7 @@ class SensorModel:
         """
         return np.exp(self.log_likelihood(particles, observation))
 
-    def select_beams(self, scan_angles):
+    def select_beams(self, scan_angles: np.ndarray) -> np.ndarray:
         """Indices of ``num_beams_per_particle`` beams of a full scan, evenly spread over the field of view.
 
         Parameters
@@ -299,10 +327,10 @@ class SensorModel:
         """
         scan_angles = np.asarray(scan_angles, dtype=float)
         if scan_angles.size < 2:
-            return np.zeros(self.num_beams_per_particle if scan_angles.size else 0, dtype=np.int64)
-        half = self.scan_field_of_view / 2
+            return np.zeros(self.config.num_beams_per_particle if scan_angles.size else 0, dtype=np.int64)
+        half = self.config.scan_field_of_view / 2
         lo, hi = max(-half, scan_angles[0]), min(half, scan_angles[-1])
-        targets = np.linspace(lo, hi, self.num_beams_per_particle)
+        targets = np.linspace(lo, hi, self.config.num_beams_per_particle)
         right = np.clip(np.searchsorted(scan_angles, targets), 1, scan_angles.size - 1)
         left = right - 1
         nearer_left = (targets - scan_angles[left]) <= (scan_angles[right] - targets)

@@ -7,7 +7,7 @@ with, plus the moving obstacles of the moment. The measurement model then gives 
 2. with probability ``p_random``: a return uniform in ``[range_min, range_max]``;
 3. with probability ``p_short``, if the true range ``r`` is finite and above ``range_min``: a return uniform in
    ``[range_min, r)`` (something unmapped in the way);
-4. otherwise, if ``r`` is finite: ``r + N(0, sigma_hit^2)``; else no return.
+4. otherwise, if ``r`` is finite: ``r + N(0, sigma_hit_m^2)``; else no return.
 
 Finally the REP 117 rules: a value above ``range_max`` becomes ``+inf`` (nothing within range) and one below
 ``range_min`` becomes ``-inf`` (too close to measure). Ranges are float32, as in ``sensor_msgs/LaserScan``.
@@ -37,7 +37,7 @@ MAX_RANGE_LIMIT_M = 30.0
 """Largest ``range_max`` accepted, metres (the UST-10LX is specified to 10 m and detects to about 30 m)."""
 
 _NOISE_RANGE_SIGMAS = 6.0
-"""True ranges are cast this many ``sigma_hit`` beyond ``range_max``, so noise can bring a far wall into range."""
+"""True ranges are cast this many ``sigma_hit_m`` beyond ``range_max``, so noise can bring a far wall into range."""
 
 
 def _is_real(value):
@@ -61,7 +61,7 @@ class LidarConfig:
         Valid range interval, m; ``range_max`` at most ``MAX_RANGE_LIMIT_M``.
     offset_x : float
         Position of the laser frame ahead of base_link, m (the laser faces forward, on the car's axis).
-    sigma_hit : float
+    sigma_hit_m : float
         Standard deviation of the Gaussian noise on a hit, m.
     p_short, p_dropout, p_random : float
         Probabilities of a short return, of no return, and of a uniformly random return (see the module
@@ -78,7 +78,7 @@ class LidarConfig:
     range_min: float = 0.06
     range_max: float = 10.0
     offset_x: float = 0.275
-    sigma_hit: float = 0.01
+    sigma_hit_m: float = 0.01
     p_short: float = 0.005
     p_dropout: float = 0.005
     p_random: float = 0.002
@@ -97,7 +97,7 @@ class LidarConfig:
             "range_min",
             "range_max",
             "offset_x",
-            "sigma_hit",
+            "sigma_hit_m",
             "p_short",
             "p_dropout",
             "p_random",
@@ -118,7 +118,7 @@ class LidarConfig:
             "range_max",
             f"a range above range_min ({self.range_min} m) and at most {MAX_RANGE_LIMIT_M} m",
         )
-        self._check(self.sigma_hit >= 0.0, "sigma_hit", "a non-negative standard deviation, m")
+        self._check(self.sigma_hit_m >= 0.0, "sigma_hit_m", "a non-negative standard deviation, m")
         for name in ("p_short", "p_dropout", "p_random"):
             self._check(0.0 <= getattr(self, name) <= 1.0, name, "a probability in [0, 1]")
         self._check(
@@ -166,7 +166,7 @@ def _finite_pose(pose):
 
 
 @numba.njit(cache=True)
-def _measure(true_ranges, uniforms, normals, range_min, range_max, sigma_hit, p_short, p_dropout, p_random):
+def _measure(true_ranges, uniforms, normals, range_min, range_max, sigma_hit_m, p_short, p_dropout, p_random):
     """Apply the error model of the module docstring beam by beam; float32 ranges ``(B,)``.
 
     One uniform per beam picks its fate: below ``p_dropout`` no return; in the next ``p_random`` a random return;
@@ -190,7 +190,7 @@ def _measure(true_ranges, uniforms, normals, range_min, range_max, sigma_hit, p_
             value = range_min + (u - random_end) / p_short * (r - range_min)
             short = True
         elif finite:
-            value = r + sigma_hit * normals[i]
+            value = r + sigma_hit_m * normals[i]
         else:
             value = math.inf
         if value > range_max:
@@ -238,7 +238,7 @@ class Lidar:
         self.angles.setflags(write=False)
         self.beam_times = config.time_increment * index
         self.beam_times.setflags(write=False)
-        self._cast_range = config.range_max + _NOISE_RANGE_SIGMAS * config.sigma_hit
+        self._cast_range = config.range_max + _NOISE_RANGE_SIGMAS * config.sigma_hit_m
         # The LaserScan fields after the stamp and before the ranges, computed once (they are properties).
         self._scan_fields = (
             config.angle_min,
@@ -263,7 +263,7 @@ class Lidar:
     def true_ranges(self, laser_pose, velocity=None, circles=None, extra_segments=None):
         """Noise-free ranges of one sweep, float64 ``(num_beams,)`` metres, ``inf`` where nothing is hit.
 
-        Parameters are those of :meth:`scan`. Walls are looked for up to a few ``sigma_hit`` beyond
+        Parameters are those of :meth:`scan`. Walls are looked for up to a few ``sigma_hit_m`` beyond
         ``range_max``, so a value can exceed ``range_max`` by that much.
         """
         pose = _finite_pose(laser_pose)
@@ -310,7 +310,7 @@ class Lidar:
             normals,
             cfg.range_min,
             cfg.range_max,
-            cfg.sigma_hit,
+            cfg.sigma_hit_m,
             cfg.p_short,
             cfg.p_dropout,
             cfg.p_random,

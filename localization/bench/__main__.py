@@ -13,12 +13,12 @@ import numpy as np
 from localization.bench.filter_bench import bench_filter, startup_seconds
 from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
 from localization.bench.table import format_table
-from localization.map import MapNotFoundError, load_map
+from localization.map import MapNotFoundError, OccupancyGrid, load_map
 
 BENCHES = ("raycast", "filter")
 
 
-def print_raycast(grid, args):
+def print_raycast(grid: OccupancyGrid, args: argparse.Namespace) -> None:
     print(
         f"\nRay casting: {args.poses} random free poses x {BEAMS} beams over {FIELD_OF_VIEW_RAD} rad, "
         f"max range {MAX_RANGE_M} m"
@@ -45,7 +45,7 @@ def print_raycast(grid, args):
     )
 
 
-def print_filter(grid, args):
+def print_filter(grid: OccupancyGrid, args: argparse.Namespace) -> None:
     print(
         f"\nFull update (predict + update with resampling + estimate), {numba.get_num_threads()} threads, "
         "1081-beam scan, 100 beams scored"
@@ -72,7 +72,7 @@ def print_filter(grid, args):
     print(f"startup (second start, map + lookup cache + numba cache + first update): {startup_seconds(args.map):.2f} s")
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m localization.bench", description=__doc__)
     parser.add_argument("--map", default="stata_basement", help="map name on the search path, or a YAML path")
     parser.add_argument("--poses", type=int, default=10_000, help="random free poses per ray casting call")

@@ -14,12 +14,16 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, cast
 
 import numba
 import numpy as np
 
+from localization.map import OccupancyGrid
 from localization.particle_filter import ParticleFilter
-from localization.raycast import RANGE_METHODS, range_method
+from localization.raycast import RANGE_METHODS, RayMarchingRangeMethod, range_method
 from localization.sensor_model import SensorModel
 
 PARTICLE_COUNTS = (200, 1000, 4000, 10_000)
@@ -28,7 +32,16 @@ SCAN_FOV_RAD = math.radians(270.0)
 
 
 @numba.njit(cache=True, parallel=True)
-def _plain_log_likelihood(distance_cells, grid_poses, angles, z_px, log_table, max_cells, px_per_cell, out):
+def _plain_log_likelihood(
+    distance_cells: np.ndarray,
+    grid_poses: np.ndarray,
+    angles: np.ndarray,
+    z_px: np.ndarray,
+    log_table: np.ndarray,
+    max_cells: float,
+    px_per_cell: float,
+    out: np.ndarray,
+) -> None:
     height, width = distance_cells.shape
     z_max = log_table.shape[0] - 1
     for p in numba.prange(grid_poses.shape[0]):
@@ -55,14 +68,16 @@ class PlainSensorModel(SensorModel):
     """The sensor model computed the plain way: sphere tracing per beam (stepping by the distance field, at
     least one cell), then the table lookup; no precomputed ranges."""
 
-    def __init__(self, grid, **settings):
+    def __init__(self, grid: OccupancyGrid, **settings: Any) -> None:
         super().__init__(grid, **{**settings, "range_method": "ray_marching"})
 
-    def log_likelihood(self, particles, observation, angles=None):
+    def log_likelihood(
+        self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
+    ) -> np.ndarray:
         angles = self.beam_angles if angles is None else np.asarray(angles, dtype=float)
         grid_poses = np.ascontiguousarray(self.grid.poses_to_grid(self.lidar_poses(particles)))
         out = np.empty(grid_poses.shape[0])
-        method = self.range_method
+        method = cast(RayMarchingRangeMethod, self.range_method)  # the range method __init__ asks for
         _plain_log_likelihood(
             method.distance_cells,
             grid_poses,
@@ -76,17 +91,24 @@ class PlainSensorModel(SensorModel):
         return out * self.squash_exponent
 
 
-def _scan_at(grid, pose):
+def _scan_at(grid: OccupancyGrid, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     angles = np.linspace(-SCAN_FOV_RAD / 2, SCAN_FOV_RAD / 2, SCAN_BEAMS)
     return range_method(grid, "exact").ranges(pose, angles)[0], angles
 
 
-def _time_updates(pf, cloud, ranges, angles, odometry, min_seconds):
+def _time_updates(
+    pf: ParticleFilter,
+    cloud: np.ndarray,
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    odometry: np.ndarray,
+    min_seconds: float,
+) -> float:
     """Median seconds of predict + update + estimate, restoring the same particle cloud before each one."""
     pf.set_particles(cloud)
     pf.predict(odometry)
     pf.update(ranges, angles)  # compile or load numba's cache outside the timing
-    timings = []
+    timings: list[float] = []
     while sum(timings) < min_seconds or len(timings) < 5:
         pf.set_particles(cloud)
         started = time.perf_counter()
@@ -97,7 +119,9 @@ def _time_updates(pf, cloud, ranges, angles, odometry, min_seconds):
     return float(np.median(timings))
 
 
-def bench_filter(grid, seed=0, counts=PARTICLE_COUNTS, min_seconds=1.0):
+def bench_filter(
+    grid: OccupancyGrid, seed: int = 0, counts: Iterable[int] = PARTICLE_COUNTS, min_seconds: float = 1.0
+) -> list[dict[str, Any]]:
     """Median time of one full update for each range method, particle count and cloud, and the plain way.
 
     Two clouds: ``spread``, uniform over free space (global localisation, every particle in its own table row),
@@ -113,7 +137,7 @@ def bench_filter(grid, seed=0, counts=PARTICLE_COUNTS, min_seconds=1.0):
     pose = np.array([*centres[len(centres) // 2], 0.0])
     ranges, angles = _scan_at(grid, pose)
     odometry = np.array([0.05, 0.0, 0.01])
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name in (*RANGE_METHODS, "plain"):
         for n in counts:
             rng = np.random.default_rng(seed)
@@ -126,7 +150,7 @@ def bench_filter(grid, seed=0, counts=PARTICLE_COUNTS, min_seconds=1.0):
             pf.initialize(pose)
             clouds["tracking"] = pf.particles
             seconds = min_seconds if n <= 4000 or name == "lookup" else 0.3
-            row = {"method": name, "particles": n}
+            row: dict[str, Any] = {"method": name, "particles": n}
             for cloud_name, cloud in clouds.items():
                 median = _time_updates(pf, cloud, ranges, angles, odometry, seconds)
                 row[f"{cloud_name}_ms"] = median * 1e3
@@ -152,7 +176,7 @@ print(time.perf_counter() - started)
 """
 
 
-def startup_seconds(map_name):
+def startup_seconds(map_name: str | Path) -> float:
     """Seconds from a fresh interpreter to the first finished update (map load, table cache, numba cache)."""
     out = subprocess.run(
         [sys.executable, "-c", STARTUP_SCRIPT, str(map_name)], capture_output=True, text=True, check=True

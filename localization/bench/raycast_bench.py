@@ -3,18 +3,23 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any, cast
 
 import numba
 import numpy as np
 
-from localization.raycast import RANGE_METHODS, range_method
+from localization.raycast import RANGE_METHODS, LookupRangeMethod, RangeMethod, range_method
+
+if TYPE_CHECKING:
+    from localization.map import OccupancyGrid
 
 BEAMS = 100
 FIELD_OF_VIEW_RAD = 4.71
 MAX_RANGE_M = 10.0
 
 
-def _rays_per_second(method, poses, angles, min_seconds=0.5):
+def _rays_per_second(method: RangeMethod, poses: np.ndarray, angles: np.ndarray, min_seconds: float = 0.5) -> float:
     method.ranges(poses[:8], angles)  # compile or load from numba's cache outside the timing
     calls, started = 0, time.perf_counter()
     while True:
@@ -25,7 +30,9 @@ def _rays_per_second(method, poses, angles, min_seconds=0.5):
             return calls * poses.shape[0] * angles.shape[0] / elapsed
 
 
-def bench_raycast(grid, rng, num_poses=10_000, threads=(1, 2)):
+def bench_raycast(
+    grid: OccupancyGrid, rng: np.random.Generator, num_poses: int = 10_000, threads: Iterable[int] = (1, 2)
+) -> list[dict[str, Any]]:
     """Measure each range method on ``grid``.
 
     Returns
@@ -36,22 +43,24 @@ def bench_raycast(grid, rng, num_poses=10_000, threads=(1, 2)):
     """
     poses = grid.sample_free_poses(num_poses, rng)
     angles = np.linspace(-FIELD_OF_VIEW_RAD / 2, FIELD_OF_VIEW_RAD / 2, BEAMS)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name in RANGE_METHODS:
         options = {"cache": False} if name == "lookup" else {}
         started = time.perf_counter()
         method = range_method(grid, name, max_range=MAX_RANGE_M, **options)
         build_s = time.perf_counter() - started
-        row = {"method": name, "build_s": build_s, "memory_mb": method.nbytes / 1e6}
+        row: dict[str, Any] = {"method": name, "build_s": build_s, "memory_mb": method.nbytes / 1e6}
         if name == "lookup":
-            method.save_to_cache()
+            cast(LookupRangeMethod, method).save_to_cache()
             started = time.perf_counter()
             method = range_method(grid, name, max_range=MAX_RANGE_M)
             row["cached_start_s"] = time.perf_counter() - started
         default_threads = numba.get_num_threads()
+        # numba.config sets its NUMBA_* attributes at import time, which mypy cannot see.
+        max_threads = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
         try:
             for k in threads:
-                numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
+                numba.set_num_threads(min(k, max_threads))
                 row[f"mrays_per_s_{k}t"] = _rays_per_second(method, poses, angles) / 1e6
         finally:
             numba.set_num_threads(default_threads)

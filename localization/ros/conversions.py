@@ -11,8 +11,10 @@ Nothing here needs a running ROS graph: only the message classes.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, Quaternion, TransformStamped
 from nav_msgs.msg import Odometry
@@ -22,13 +24,13 @@ from localization import geometry
 NANOSECONDS_PER_SECOND = 1_000_000_000
 
 
-def yaw_to_quaternion(yaw):
+def yaw_to_quaternion(yaw: float) -> Quaternion:
     """The Quaternion message of a rotation by ``yaw`` radians about z (see ``localization.geometry``)."""
     x, y, z, w = geometry.yaw_to_quaternion(yaw)
     return Quaternion(x=x, y=y, z=z, w=w)
 
 
-def quaternion_to_yaw(quaternion):
+def quaternion_to_yaw(quaternion: Quaternion) -> float:
     """The heading, ``[-pi, pi)`` radians, of any object with ``x``, ``y``, ``z``, ``w`` (a Quaternion message).
 
     See :func:`localization.geometry.quaternion_to_yaw`; raises ValueError for a non-finite or zero quaternion.
@@ -36,7 +38,7 @@ def quaternion_to_yaw(quaternion):
     return geometry.quaternion_to_yaw(quaternion.x, quaternion.y, quaternion.z, quaternion.w)
 
 
-def pose_to_msg(pose):
+def pose_to_msg(pose: Sequence[float] | np.ndarray) -> Pose:
     """A planar pose ``[x, y, yaw]`` (metres, radians) as a ``geometry_msgs/Pose`` at z = 0."""
     msg = Pose()
     msg.position.x, msg.position.y, msg.position.z = float(pose[0]), float(pose[1]), 0.0
@@ -44,7 +46,7 @@ def pose_to_msg(pose):
     return msg
 
 
-def pose_from_msg(msg):
+def pose_from_msg(msg: Pose) -> np.ndarray:
     """A ``geometry_msgs/Pose`` as ``[x, y, yaw]``, shape (3,), metres and radians (z, roll and pitch dropped).
 
     Raises
@@ -62,7 +64,14 @@ covariance_to_ros = geometry.planar_covariance_to_6x6
 covariance_from_ros = geometry.planar_covariance_from_6x6
 
 
-def odometry_msg(stamp, frame_id, child_frame_id, pose, covariance=None, twist=(0.0, 0.0, 0.0)):
+def odometry_msg(
+    stamp: Time,
+    frame_id: str,
+    child_frame_id: str,
+    pose: Sequence[float] | np.ndarray,
+    covariance: npt.ArrayLike | None = None,
+    twist: Sequence[float] = (0.0, 0.0, 0.0),
+) -> Odometry:
     """A planar ``nav_msgs/Odometry``.
 
     Parameters
@@ -93,7 +102,9 @@ def odometry_msg(stamp, frame_id, child_frame_id, pose, covariance=None, twist=(
     return msg
 
 
-def transform_stamped(pose, stamp, parent_frame, child_frame):
+def transform_stamped(
+    pose: Sequence[float] | np.ndarray, stamp: Time, parent_frame: str, child_frame: str
+) -> TransformStamped:
     """The transform placing ``child_frame`` at ``pose`` in ``parent_frame``.
 
     Parameters
@@ -116,27 +127,27 @@ def transform_stamped(pose, stamp, parent_frame, child_frame):
     return msg
 
 
-def stamp_to_nanoseconds(stamp):
+def stamp_to_nanoseconds(stamp: Time) -> int:
     """A ``builtin_interfaces/Time`` as integer nanoseconds."""
     return int(stamp.sec) * NANOSECONDS_PER_SECOND + int(stamp.nanosec)
 
 
-def stamp_to_seconds(stamp):
+def stamp_to_seconds(stamp: Time) -> float:
     """A ``builtin_interfaces/Time`` as float seconds (sub-microsecond resolution at present-day epochs)."""
     return int(stamp.sec) + int(stamp.nanosec) * 1e-9
 
 
-def nanoseconds_to_stamp(nanoseconds):
+def nanoseconds_to_stamp(nanoseconds: int) -> Time:
     """Integer nanoseconds as a ``builtin_interfaces/Time`` (``0 <= nanosec < 1e9``)."""
     sec, nanosec = divmod(int(nanoseconds), NANOSECONDS_PER_SECOND)
     return Time(sec=sec, nanosec=nanosec)
 
 
-def seconds_to_stamp(seconds):
+def seconds_to_stamp(seconds: float) -> Time:
     """Float seconds as a ``builtin_interfaces/Time``, rounded to the nearest nanosecond."""
     return nanoseconds_to_stamp(round(float(seconds) * NANOSECONDS_PER_SECOND))
 
 
-def offset_stamp(stamp, seconds):
+def offset_stamp(stamp: Time, seconds: float) -> Time:
     """``stamp`` moved by ``seconds`` (may be negative), exactly in integer nanoseconds."""
     return nanoseconds_to_stamp(stamp_to_nanoseconds(stamp) + round(float(seconds) * NANOSECONDS_PER_SECOND))

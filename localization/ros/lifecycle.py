@@ -3,14 +3,23 @@ Humble (Python 3.10) on."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
+from typing import Any
+
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from localization.ros.parameters import ParameterError
 
 
-def run_node(make_node, node_name, args=None, spin=rclpy.spin):
+def run_node(
+    make_node: Callable[[], Node],
+    node_name: str,
+    args: list[str] | None = None,
+    spin: Callable[[Node], object] = rclpy.spin,
+) -> int:
     """``rclpy.init``, build the node, spin it, and always destroy it and shut down.
 
     Parameters
@@ -30,7 +39,7 @@ def run_node(make_node, node_name, args=None, spin=rclpy.spin):
         0 on a normal end (Ctrl-C and an external shutdown included), 1 when a parameter is unusable.
     """
     rclpy.init(args=args)
-    node = None
+    node: Node | None = None
     status = 0  # also after Ctrl-C or a shutdown from outside: both are a normal end
     try:
         node = make_node()
@@ -63,7 +72,10 @@ class ParameterizedNode(Node):
         The rest of rclpy's Node arguments (``context``, ``namespace``, ``cli_args``, ``parameter_overrides``).
     """
 
-    def __init__(self, node_name, *, parameters=None, **node_kwargs):
+    to_overrides: Callable[[Mapping[str, Any]], list[Parameter[Any]]]
+    _start: Callable[[], None]
+
+    def __init__(self, node_name: str, *, parameters: Mapping[str, Any] | None = None, **node_kwargs: Any) -> None:
         overrides = list(node_kwargs.pop("parameter_overrides", None) or [])
         overrides += self.to_overrides(parameters or {})
         super().__init__(node_name, parameter_overrides=overrides, **node_kwargs)

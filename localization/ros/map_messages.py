@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import array
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
@@ -17,8 +18,11 @@ from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from localization.map import OccupancyGrid
 from localization.ros.conversions import pose_from_msg, pose_to_msg
 
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
 
-def grid_from_msg(msg, unknown_is_occupied=True):
+
+def grid_from_msg(msg: OccupancyGridMsg, unknown_is_occupied: bool = True) -> OccupancyGrid:
     """Build a grid from a map message.
 
     Parameters
@@ -60,7 +64,7 @@ def grid_from_msg(msg, unknown_is_occupied=True):
     )
 
 
-def grid_to_msg(grid, stamp, frame_id="map"):
+def grid_to_msg(grid: OccupancyGrid, stamp: Time, frame_id: str = "map") -> OccupancyGridMsg:
     """A grid as a map message, as map_server would publish it (100 occupied, 0 free, -1 unknown).
 
     Parameters

@@ -1,4 +1,4 @@
-"""The ``particle_filter`` node: a thin ROS 2 adapter around :class:`~localization.particle_filter.ParticleFilter`.
+"""The ``particle_filter`` node: a thin ROS 2 adapter around :class:`~localization.pipeline.Localizer`.
 
 Topics (the inputs' names are parameters; remap the outputs with ``--ros-args -r``):
 
@@ -22,7 +22,9 @@ the filter starts at ``initial_pose`` if ``set_initial_pose`` is on, else over t
 /initialpose. Odometry is integrated from the start, so that the first motion update after initialisation covers
 only the time since the previous message.
 
-Every input is checked. A scan whose ranges and angles disagree or whose ``angle_increment`` is 0 or not
+The node turns messages into the pipeline's plain values and its answers into messages; every check of a
+message's content is the pipeline's (:mod:`localization.pipeline`), so the node, the bag replay and the simulator
+runs treat one message alike. A scan whose ranges and angles disagree or whose ``angle_increment`` is 0 or not
 finite, a repeated scan stamp, a non-finite twist or odometry stamp, a non-finite pose on /initialpose and a map
 that cannot be used each give a throttled warning and are dropped; a scan stamped backwards or after a gap, an
 odometry stamp going backwards (integration restarts) or jumping (integrated over ``max_odometry_dt`` only) and a
@@ -30,12 +32,16 @@ non-finite /initialpose covariance (the default spread is used) give a warning a
 running and never publishes a non-finite number.
 
 Message stamps are used throughout, so ``use_sim_time`` needs nothing more than /clock, which only the node's own
-clock follows; a message stamped 0 gets the node's clock time instead. Before each scan update the particles are
-moved to the scan's stamp with the latest odometry twist (:meth:`TwistIntegrator.advance`), so an odometry
-message that arrives after the scan it precedes costs nothing.
+clock follows; a message stamped 0 gets the node's clock time instead. Before each scan update the pipeline moves
+the particles to the scan's stamp with the latest odometry twist, so an odometry message that arrives after the
+scan it precedes costs nothing.
 """
 
 from __future__ import annotations
+
+import re
+import time
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
@@ -48,8 +54,9 @@ from std_msgs.msg import Float32
 
 from localization.geometry import compose, inverse
 from localization.map import MapNotFoundError, load_map
-from localization.odometry import TwistIntegrator
 from localization.particle_filter import ParticleFilter
+from localization.pipeline import Localizer, PipelineWarning
+from localization.pose_estimate import PoseEstimate
 from localization.ros.conversions import (
     covariance_from_ros,
     odometry_msg,
@@ -57,24 +64,29 @@ from localization.ros.conversions import (
     pose_from_msg,
     pose_to_msg,
     stamp_to_nanoseconds,
-    stamp_to_seconds,
     transform_stamped,
 )
 from localization.ros.lifecycle import ParameterizedNode, run_node
 from localization.ros.map_messages import grid_from_msg
 from localization.ros.parameters import ParameterError, declare_and_read, parameter_overrides
-from localization.ros.scan_messages import ScanError, scan_arrays
 from localization.ros.tf_broadcast import TransformSender
+from localization.scan_geometry import ScanAngleCache, ScanGeometryError
+
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import TransformStamped
+
+    from localization.map import OccupancyGrid
 
 NODE_NAME = "particle_filter"
 WARNING_PERIOD_S = 5.0
-SCAN_GAP_WARNING_S = 1.0
 ODOMETRY_QOS_DEPTH = 50
 MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_NUMBERS = re.compile(r"-?\d[\d.]*(e-?\d+)?")
 
 
 class ParticleFilterNode(ParameterizedNode):
-    """Monte Carlo Localization as a ROS 2 node.
+    """Monte Carlo Localization as a ROS 2 node: a thin adapter around :class:`~localization.pipeline.Localizer`.
 
     Parameters
     ----------
@@ -95,27 +107,34 @@ class ParticleFilterNode(ParameterizedNode):
     ----------
     settings : NodeSettings
         The parameters as read at start-up.
-    particle_filter : ParticleFilter or None
-        The filter, built when the map is in.
+    localizer : Localizer
+        The message-to-filter pipeline.
     latest_transform : geometry_msgs.msg.TransformStamped or None
         The last transform sent to /tf (kept even when no TF backend is installed).
     """
 
     to_overrides = staticmethod(parameter_overrides)
 
-    def __init__(self, node_name=NODE_NAME, **kwargs):
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
 
-    def _start(self):
+    def _start(self) -> None:
         self._log = self.get_logger()
         self.settings = settings = declare_and_read(self)
-        self.particle_filter = None
-        self.latest_transform = None
-        self._initialized = False
-        self._twists = TwistIntegrator(max_dt=settings.max_odometry_dt)
-        self._odom_pose = None
+        self.latest_transform: TransformStamped | None = None
+        self._warned_at: dict[tuple[str, str], float] = {}
+        self._angles = ScanAngleCache()
+        self._odom_pose: np.ndarray | None = None
         self._last_twist = (0.0, 0.0, 0.0)
-        self._last_scan_ns = None
+        grid: OccupancyGrid | None = None
+        if settings.map_yaml:
+            try:  # a missing or unreadable file, or a map without free space
+                grid = load_map(settings.map_yaml, unknown_is_occupied=settings.unknown_is_occupied)
+                self.localizer = self._new_localizer(grid)
+            except (MapNotFoundError, ValueError) as exc:
+                raise ParameterError(f"parameter 'map_yaml': {exc}") from None
+        else:
+            self.localizer = self._new_localizer(None)
 
         self._pose_pub = self.create_publisher(Odometry, "/pf/pose/odom", 10)
         self._particles_pub = self.create_publisher(PoseArray, "/pf/particles", 1)
@@ -131,188 +150,127 @@ class ParticleFilterNode(ParameterizedNode):
         self.create_subscription(Odometry, settings.odom_topic, self._on_odometry, ODOMETRY_QOS_DEPTH)
         self.create_subscription(LaserScan, settings.scan_topic, self._on_scan, qos_profile_sensor_data)
         self.create_subscription(PoseWithCovarianceStamped, "/initialpose", self._on_initial_pose, 10)
-        if settings.map_yaml:
-            try:  # a missing or unreadable file, or a map without free space
-                self._set_map(load_map(settings.map_yaml, unknown_is_occupied=settings.unknown_is_occupied))
-            except (MapNotFoundError, ValueError) as exc:
-                raise ParameterError(f"parameter 'map_yaml': {exc}") from None
+        if grid is not None:
+            self._map_ready(grid)
         else:
             self.create_subscription(OccupancyGridMsg, settings.map_topic, self._on_map, MAP_QOS)
             self._log.info(f"waiting for the map on {settings.map_topic}")
 
+    def _new_localizer(self, grid: OccupancyGrid | None) -> Localizer:
+        settings = self.settings
+        return Localizer(
+            grid, settings.filter, max_odometry_dt=settings.max_odometry_dt, on_warning=self._log_pipeline_warning
+        )
+
     @property
-    def initialized(self):
+    def particle_filter(self) -> ParticleFilter | None:
+        """The filter, built when the map is in."""
+        return self.localizer.filter
+
+    @property
+    def initialized(self) -> bool:
         """Whether the particles have been placed (by an initial pose, /initialpose or global localisation)."""
-        return self._initialized
+        return self.localizer.initialized
+
+    @property
+    def latest_estimate(self) -> PoseEstimate | None:
+        """The estimate of the latest scan used."""
+        return self.localizer.latest
+
+    def _log_pipeline_warning(self, warning: PipelineWarning) -> None:
+        """Log a pipeline warning, at most once per WARNING_PERIOD_S for each kind (its text without numbers)."""
+        self._throttled_warning(warning.source, warning.message)
+
+    def _throttled_warning(self, source: str, message: str) -> None:
+        key = (source, _NUMBERS.sub("#", message))
+        now = time.monotonic()
+        if now - self._warned_at.get(key, -float("inf")) >= WARNING_PERIOD_S:
+            self._warned_at[key] = now
+            self._log.warning(message)
 
     # --- inputs -------------------------------------------------------------------------------------------------
 
-    def _on_map(self, msg):
+    def _on_map(self, msg: OccupancyGridMsg) -> None:
         if msg.header.frame_id and msg.header.frame_id.lstrip("/") != self.settings.map_frame:
-            self._log.warning(
+            self._throttled_warning(
+                "map",
                 f"the map on {self.settings.map_topic} is in frame {msg.header.frame_id!r}, not map_frame "
                 f"{self.settings.map_frame!r}; using it as {self.settings.map_frame!r}",
-                throttle_duration_sec=WARNING_PERIOD_S,
             )
         try:
             grid = grid_from_msg(msg, unknown_is_occupied=self.settings.unknown_is_occupied)
-            self._set_map(grid)
         except ValueError as exc:
-            self._log.warning(f"ignored a map message: {exc}", throttle_duration_sec=WARNING_PERIOD_S)
-
-    def _set_map(self, grid):
-        previous = self.particle_filter
-        if previous is not None and previous.grid.digest == grid.digest:
+            self._throttled_warning("map", f"ignored a map message: {exc}")
+            return
+        if self.particle_filter is not None and self.particle_filter.grid.digest == grid.digest:
             return  # map_server republished the same map
+        if self.localizer.on_map(grid):
+            self._map_ready(grid)
+
+    def _map_ready(self, grid: OccupancyGrid) -> None:
+        """Log the new map and place the particles as the parameters say, unless they are placed already."""
         config = self.settings.filter
         self._log.info(
-            f"map {grid.name}: {grid.width} x {grid.height} cells of {grid.resolution} m; building the filter "
-            f"({config.num_particles} particles, range method {config.range_method})"
+            f"map {grid.name}: {grid.width} x {grid.height} cells of {grid.resolution} m; filter of "
+            f"{config.num_particles} particles, range method {config.sensor.range_method}"
         )
-        pf = ParticleFilter(grid, config=config)
-        if previous is not None and self._initialized:
-            pf.set_particles(previous.particles, previous.weights)
-        elif self.settings.initial_pose is not None:
-            pf.initialize(self.settings.initial_pose)
-            self._initialized = True
-        elif self.settings.global_localization:
-            pf.initialize_global()
-            self._initialized = True
-        self.particle_filter = pf
-        waiting = "" if self._initialized else "; waiting for /initialpose"
+        if not self.initialized:
+            if self.settings.initial_pose is not None:
+                self.localizer.on_initial_pose(self.settings.initial_pose)
+            elif self.settings.global_localization:
+                self.localizer.initialize_global()
+        waiting = "" if self.initialized else "; waiting for /initialpose"
         self._log.info(f"filter ready{waiting}")
 
-    def _on_initial_pose(self, msg):
-        pf = self.particle_filter
-        if pf is None:
-            self._log.warning("no map yet: ignored /initialpose", throttle_duration_sec=WARNING_PERIOD_S)
-            return
+    def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         frame = msg.header.frame_id.lstrip("/")
         if frame and frame != self.settings.map_frame:
-            self._log.warning(
-                f"ignored /initialpose in frame {frame!r}: expected {self.settings.map_frame!r}",
-                throttle_duration_sec=WARNING_PERIOD_S,
+            self._throttled_warning(
+                "initial_pose", f"ignored /initialpose in frame {frame!r}: expected {self.settings.map_frame!r}"
             )
             return
         try:
             pose = pose_from_msg(msg.pose.pose)
         except ValueError as exc:
-            self._log.warning(f"ignored /initialpose: {exc}", throttle_duration_sec=WARNING_PERIOD_S)
+            self._throttled_warning("initial_pose", f"ignored /initialpose: {exc}")
             return
-        covariance = covariance_from_ros(msg.pose.covariance)
-        if np.all(np.isfinite(covariance)):
-            pf.initialize(pose, covariance=covariance)
-        else:
-            self._log.warning(
-                "/initialpose covariance is not finite; spreading the particles by initial_position_std and "
-                "initial_heading_std instead",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-            pf.initialize(pose)
-        self._initialized = True
-        self._log.info(f"initialised at x={pose[0]:.3f} m, y={pose[1]:.3f} m, yaw={pose[2]:.3f} rad")
+        stamp_ns = stamp_to_nanoseconds(msg.header.stamp)
+        if self.localizer.on_initial_pose(pose, covariance_from_ros(msg.pose.covariance), stamp_ns):
+            self._log.info(f"initialised at x={pose[0]:.3f} m, y={pose[1]:.3f} m, yaw={pose[2]:.3f} rad")
 
-    def _limit_threads(self):
+    def _limit_threads(self) -> None:
         """Apply ``num_threads`` to the calling thread (numba's setting is per thread: the executor's may vary)."""
         if self.settings.num_threads:
             numba.set_num_threads(self.settings.num_threads)
 
-    def _on_odometry(self, msg):
+    def _on_odometry(self, msg: Odometry) -> None:
         self._limit_threads()
-        stamp = stamp_to_seconds(self._stamp(msg.header.stamp))
+        stamp_ns = stamp_to_nanoseconds(self._stamp(msg.header.stamp))
         twist = msg.twist.twist
-        step = self._twists.step(stamp, twist.linear.x, twist.linear.y, twist.angular.z)
-        if step.warning is not None:
-            self._log.warning(step.warning, throttle_duration_sec=WARNING_PERIOD_S)
-        if step.odometry is not None or step.warning is None:
+        if self.localizer.on_odometry(stamp_ns, twist.linear.x, twist.linear.y, twist.angular.z):
             self._last_twist = (twist.linear.x, twist.linear.y, twist.angular.z)
         if self.settings.publish_tf == "odom":
             try:
                 self._odom_pose = pose_from_msg(msg.pose.pose)
             except ValueError as exc:
-                self._log.warning(
-                    f"ignored the odometry pose for map -> {self.settings.odom_frame}: {exc}",
-                    throttle_duration_sec=WARNING_PERIOD_S,
+                self._throttled_warning(
+                    "odometry", f"ignored the odometry pose for map -> {self.settings.odom_frame}: {exc}"
                 )
-        if self.particle_filter is None:
-            self._log.warning(
-                f"no map yet: odometry is not applied until the map arrives on {self.settings.map_topic}",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-            return
-        if step.odometry is not None and self._initialized:
-            self.particle_filter.predict(step.odometry)
 
-    def _on_scan(self, msg):
+    def _on_scan(self, msg: LaserScan) -> None:
         self._limit_threads()
-        pf = self.particle_filter
-        if pf is None:
-            self._log.warning(
-                f"no map yet: scans are ignored until the map arrives on {self.settings.map_topic}",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-            return
-        if not self._initialized:
-            self._log.warning(
-                "not initialised: scans are ignored until /initialpose (or set set_initial_pose or "
-                "global_localization)",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-            return
+        ranges = np.frombuffer(msg.ranges, dtype=np.float32) if len(msg.ranges) else np.zeros(0, np.float32)
         try:
-            scan = scan_arrays(msg)
-        except ScanError as exc:
-            self._log.warning(f"ignored a scan: {exc}", throttle_duration_sec=WARNING_PERIOD_S)
+            angles = self._angles.angles(msg.angle_min, msg.angle_increment, ranges.size, msg.angle_max)
+        except ScanGeometryError as exc:
+            self._throttled_warning("scan", f"ignored a scan: {exc}")
             return
-        if scan.suspicious:
-            self._log.warning(
-                f"scan has {scan.suspicious} of {scan.ranges.size} ranges NaN or negative; they are handled as "
-                f"invalid_ranges={pf.config.invalid_ranges!r}",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
         stamp = self._stamp(msg.header.stamp)
-        if not self._accept_scan_stamp(stamp_to_nanoseconds(stamp)):
-            return
-        # Bring the particles to the scan's time with the latest twist: the odometry message stamped just before
-        # the scan may arrive after it (separate subscriptions, separate transports).
-        ahead = self._twists.advance(stamp_to_seconds(stamp))
-        if ahead.odometry is not None:
-            pf.predict(ahead.odometry)
-        estimate = pf.update(scan.ranges, scan.angles)
-        covariance = pf.covariance()
-        convergence = pf.convergence()
-        if not (np.all(np.isfinite(estimate)) and np.all(np.isfinite(covariance)) and np.isfinite(convergence)):
-            self._log.warning(
-                f"the filter's estimate is not finite ({estimate}); nothing published for this scan",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-            return
-        self._publish(stamp, estimate, covariance, convergence, pf)
+        estimate = self.localizer.on_scan(stamp_to_nanoseconds(stamp), ranges, angles)
+        if estimate is not None:
+            self._publish(stamp, estimate)
 
-    def _accept_scan_stamp(self, stamp_ns):
-        previous, self._last_scan_ns = self._last_scan_ns, stamp_ns
-        if previous is None:
-            return True
-        dt = (stamp_ns - previous) * 1e-9
-        if dt == 0.0:
-            self._log.warning(
-                f"ignored a scan with the same stamp as the previous one ({stamp_ns * 1e-9:.6f} s): a duplicate",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-            return False
-        if dt < 0.0:
-            self._log.warning(
-                f"scan stamp went back {-dt:.3f} s (a bag loop or a simulator reset?); carrying on from it",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-        elif dt > SCAN_GAP_WARNING_S:
-            self._log.warning(
-                f"{dt:.3f} s since the previous scan (dropped messages or a paused source?)",
-                throttle_duration_sec=WARNING_PERIOD_S,
-            )
-        return True
-
-    def _stamp(self, stamp):
+    def _stamp(self, stamp: Time) -> Time:
         """The message's stamp, or the node's clock time (sim time with ``use_sim_time``) if it is 0."""
         if stamp.sec == 0 and stamp.nanosec == 0:
             self._log.warning("messages stamped 0: using the node's clock instead", once=True)
@@ -321,41 +279,47 @@ class ParticleFilterNode(ParameterizedNode):
 
     # --- outputs ------------------------------------------------------------------------------------------------
 
-    def _publish(self, stamp, estimate, covariance, convergence, pf):
+    def _publish(self, stamp: Time, estimate: PoseEstimate) -> None:
         settings = self.settings
         odometry = odometry_msg(
-            stamp, settings.map_frame, settings.particle_filter_frame, estimate, covariance, self._last_twist
+            stamp,
+            settings.map_frame,
+            settings.particle_filter_frame,
+            estimate.mean,
+            estimate.covariance,
+            self._last_twist,
         )
         self._pose_pub.publish(odometry)
         if self._tf is not None:
-            self._send_transform(stamp, estimate)
-        self._convergence_pub.publish(Float32(data=float(convergence)))
-        if settings.particle_decimation and self._particles_pub.get_subscription_count():
+            self._send_transform(self._tf, stamp, estimate.mean)
+        self._convergence_pub.publish(Float32(data=float(estimate.convergence_pct)))
+        pf = self.particle_filter
+        if settings.particle_decimation and pf is not None and self._particles_pub.get_subscription_count():
             particles = PoseArray()
             particles.header = odometry.header
             particles.poses = [pose_to_msg(p) for p in pf.particles[:: settings.particle_decimation]]
             self._particles_pub.publish(particles)
 
-    def _send_transform(self, stamp, estimate):
+    def _send_transform(self, tf: TransformSender, stamp: Time, estimate: np.ndarray) -> None:
         settings = self.settings
         if settings.publish_tf == "particle_filter_frame":
             transform = transform_stamped(estimate, stamp, settings.map_frame, settings.particle_filter_frame)
         elif self._odom_pose is None:
-            self._log.warning(
+            self._throttled_warning(
+                "odometry",
                 f"publish_tf is odom but no odometry pose has arrived on {settings.odom_topic}: no map -> "
                 f"{settings.odom_frame} yet",
-                throttle_duration_sec=WARNING_PERIOD_S,
             )
             return
         else:
             map_to_odom = compose(estimate, inverse(self._odom_pose))
             stamp = offset_stamp(stamp, settings.transform_tolerance)
             transform = transform_stamped(map_to_odom, stamp, settings.map_frame, settings.odom_frame)
-        self._tf.send(transform)
+        tf.send(transform)
         self.latest_transform = transform
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Run the node until Ctrl-C or an external shutdown: ``python -m localization.ros --ros-args ...``.
 
     Returns 0 on a normal shutdown, 1 when a parameter is unusable (the error is logged); see

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numba
 from rcl_interfaces.msg import ParameterDescriptor
@@ -23,9 +25,12 @@ from rclpy.parameter import Parameter
 
 from localization.config import FilterConfig
 
+if TYPE_CHECKING:
+    from rclpy.node import Node
+
 TF_MODES = ("particle_filter_frame", "odom", "none")
 
-NODE_PARAMETERS = {
+NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "particle_filter_frame": (
         "base_link_pf",
         "frame of the estimate: child frame of /pf/pose/odom and, with publish_tf particle_filter_frame, of the "
@@ -41,8 +46,8 @@ NODE_PARAMETERS = {
     "map_topic": ("/map", "nav_msgs/OccupancyGrid input (transient local), used when map_yaml is empty"),
     "map_yaml": (
         "",
-        "map_server YAML loaded at start-up: a path, or a map name looked up in the project's maps/ and on "
-        "RACESIM_MAP_PATH; empty: wait for map_topic",
+        "map_server YAML loaded at start-up: a path, or a map name looked up in the package's maps, then on "
+        "RACELAB_MAP_PATH and RACESIM_MAP_PATH; empty: wait for map_topic",
     ),
     "unknown_is_occupied": (True, "unknown map cells block rays (the Stata map borders hallways with unknown cells)"),
     "publish_tf": (
@@ -120,17 +125,17 @@ class NodeSettings:
     num_threads: int
 
 
-def parameter_table():
+def parameter_table() -> dict[str, tuple[Any, str]]:
     """``{name: (default, description)}`` of every parameter the node declares, in declaration order."""
     return {**FilterConfig.descriptions(), **NODE_PARAMETERS}
 
 
-def _ros_value(default):
+def _ros_value(default: Any) -> Any:
     """A Python default as the value rclpy declares (tuples become lists of floats)."""
     return [float(v) for v in default] if isinstance(default, tuple) else default
 
 
-def expected_type(default):
+def expected_type(default: Any) -> str:
     """What a parameter of this default's type must be given as, for error messages."""
     if isinstance(default, bool):
         return "true or false"
@@ -143,7 +148,7 @@ def expected_type(default):
     return f"a list of {len(default)} doubles (write [0.1, 0.0], not [0.1, 0])"
 
 
-def start_up_values(node):
+def start_up_values(node: Node) -> dict[str, Parameter[Any]]:
     """The values the node was started with: params files, ``-p`` arguments and ``parameter_overrides``.
 
     rclpy keeps them in ``Node._parameter_overrides`` (the same attribute from Humble to Kilted) and offers no
@@ -152,7 +157,7 @@ def start_up_values(node):
     return node._parameter_overrides
 
 
-def declare_read_only(node, name, default, description):
+def declare_read_only(node: Node, name: str, default: Any, description: str) -> Any:
     """Declare one read-only parameter with its description and return its value.
 
     Raises
@@ -168,7 +173,7 @@ def declare_read_only(node, name, default, description):
         raise ParameterError(f"parameter {name!r}: expected {expected_type(default)}, got {given!r}") from None
 
 
-def reject_unknown_parameters(node, known):
+def reject_unknown_parameters(node: Node, known: Iterable[str]) -> None:
     """Raise ParameterError naming every start-up value that is not a declared parameter (a typo in a file)."""
     unknown = sorted(
         n for n in start_up_values(node) if not node.has_parameter(n) and not n.startswith("qos_overrides.")
@@ -179,7 +184,7 @@ def reject_unknown_parameters(node, known):
         )
 
 
-def declare_and_read(node):
+def declare_and_read(node: Node) -> NodeSettings:
     """Declare every parameter on ``node`` and read them into :class:`NodeSettings`.
 
     Parameters
@@ -201,7 +206,7 @@ def declare_and_read(node):
     return _settings(values)
 
 
-def _settings(values):
+def _settings(values: dict[str, Any]) -> NodeSettings:
     # rclpy returns double arrays as array.array('d'); the config takes tuples.
     filter_values = {
         name: tuple(values[name]) if isinstance(default, tuple) else values[name]
@@ -221,9 +226,11 @@ def _settings(values):
             raise ParameterError(f"parameter {name!r}: expected a non-negative number of seconds, got {values[name]}")
     if values["max_odometry_dt"] == 0:
         raise ParameterError("parameter 'max_odometry_dt': expected a positive number of seconds, got 0.0")
-    if not 0 <= values["num_threads"] <= numba.config.NUMBA_NUM_THREADS:
+    # numba.config sets its NUMBA_* attributes at import time, which mypy cannot see.
+    max_threads = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+    if not 0 <= values["num_threads"] <= max_threads:
         raise ParameterError(
-            f"parameter 'num_threads': expected 0 (numba's default) to {numba.config.NUMBA_NUM_THREADS} (the "
+            f"parameter 'num_threads': expected 0 (numba's default) to {max_threads} (the "
             f"NUMBA_NUM_THREADS this process started with), got {values['num_threads']}"
         )
     initial_pose = None
@@ -255,7 +262,7 @@ def _settings(values):
     )
 
 
-def parameter_overrides(values):
+def parameter_overrides(values: Mapping[str, Any]) -> list[Parameter[Any]]:
     """Plain Python values as rclpy ``Parameter`` overrides of the node's declared types.
 
     For building the node in-process: integers given for double parameters become doubles and tuples become
@@ -276,7 +283,7 @@ def parameter_overrides(values):
         For an unknown name.
     """
     table = parameter_table()
-    overrides = []
+    overrides: list[Parameter[Any]] = []
     for name, value in values.items():
         if name == "use_sim_time":
             overrides.append(Parameter(name, value=bool(value)))

@@ -1,91 +1,31 @@
-"""``sensor_msgs/LaserScan`` to the filter's ``(ranges, angles)`` arrays, checked, and back.
+"""The filter's ranges as a ``sensor_msgs/LaserScan``, for the test harness and the latency benchmark.
 
-Beam ``i`` of a scan points at ``angle_min + i * angle_increment`` in the laser frame; a well-formed scan has
-``round((angle_max - angle_min) / angle_increment) + 1`` ranges. Drivers disagree by one on whether
-``angle_max`` is the last beam or one past it, so a count off by one is accepted; anything else means the ranges
-and the angles disagree and the scan is refused. A negative ``angle_increment`` (a lidar mounted upside down)
-is turned into increasing angles by reversing the scan.
-
-Ranges stay as they are: NaN, infinite and negative values are the sensor model's business (its
-``invalid_ranges`` setting), and :func:`scan_arrays` only counts the suspicious ones (NaN, and finite negative
-values: REP 117 uses +inf for "no return" and -inf for "too close", which are not faults).
+The other direction, a scan message's beam angles, is :func:`localization.scan_geometry.scan_angles`, shared with
+the bag replay; its ranges go to the pipeline as they are.
 """
 
 from __future__ import annotations
 
 import array
-import math
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 from sensor_msgs.msg import LaserScan
 
-
-class ScanError(ValueError):
-    """A scan whose geometry cannot be used; the message says what is wrong with it."""
-
-
-@dataclass(frozen=True, eq=False)
-class Scan:
-    """A checked scan.
-
-    Attributes
-    ----------
-    ranges : ndarray of float64, shape (M,)
-        Metres, in increasing angle order, as the sensor sent them (NaN and inf included).
-    angles : ndarray of float64, shape (M,)
-        Increasing beam angles in the laser frame, radians.
-    suspicious : int
-        How many ranges are NaN or finite and negative.
-    """
-
-    ranges: np.ndarray
-    angles: np.ndarray
-    suspicious: int
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
 
 
-def scan_arrays(msg):
-    """Check a scan message and return its ranges and beam angles.
-
-    Parameters
-    ----------
-    msg : sensor_msgs.msg.LaserScan
-
-    Returns
-    -------
-    Scan
-
-    Raises
-    ------
-    ScanError
-        If the angles are not finite, ``angle_increment`` is zero, fewer than two ranges came, or the number of
-        ranges does not match the angles.
-    """
-    angle_min, angle_max, increment = float(msg.angle_min), float(msg.angle_max), float(msg.angle_increment)
-    if not all(math.isfinite(v) for v in (angle_min, angle_max, increment)):
-        raise ScanError(
-            f"scan angles are not finite (angle_min={angle_min}, angle_max={angle_max}, angle_increment={increment})"
-        )
-    if increment == 0.0:
-        raise ScanError("scan angle_increment is 0: the beams' angles are unknown")
-    count = len(msg.ranges)
-    if count < 2:
-        raise ScanError(f"scan has {count} range(s); at least 2 are needed")
-    expected = round((angle_max - angle_min) / increment) + 1
-    if abs(count - expected) > 1:
-        raise ScanError(
-            f"scan has {count} ranges but its angles (angle_min={angle_min:.6f}, angle_max={angle_max:.6f}, "
-            f"angle_increment={increment:.6g}) describe {expected} beams"
-        )
-    ranges = np.asarray(msg.ranges, dtype=np.float64)
-    angles = angle_min + increment * np.arange(count)
-    if increment < 0.0:
-        ranges, angles = ranges[::-1].copy(), angles[::-1].copy()
-    suspicious = int(np.count_nonzero(np.isnan(ranges) | (np.isfinite(ranges) & (ranges < 0.0))))
-    return Scan(ranges, angles, suspicious)
-
-
-def scan_to_msg(ranges, angle_min, angle_increment, stamp, frame_id="laser", range_min=0.02, range_max=10.0):
+def scan_to_msg(
+    ranges: npt.ArrayLike,
+    angle_min: float,
+    angle_increment: float,
+    stamp: Time,
+    frame_id: str = "laser",
+    range_min: float = 0.02,
+    range_max: float = 10.0,
+) -> LaserScan:
     """Ranges as a scan message.
 
     Parameters

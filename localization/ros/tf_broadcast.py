@@ -13,8 +13,15 @@ In order of preference:
 from __future__ import annotations
 
 import importlib
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+if TYPE_CHECKING:
+    from geometry_msgs.msg import TransformStamped
+    from rclpy.node import Node
+    from rclpy.publisher import Publisher
 
 TF_TOPIC = "/tf"
 TF_QOS_DEPTH = 100
@@ -22,7 +29,7 @@ TF_STATIC_TOPIC = "/tf_static"
 TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _import(module, attribute):
+def _import(module: str, attribute: str) -> Any:
     try:
         return getattr(importlib.import_module(module), attribute)
     except ImportError:
@@ -44,10 +51,12 @@ class TransformSender:
         How transforms leave the node.
     """
 
-    def __init__(self, node, static=False):
+    def __init__(self, node: Node, static: bool = False) -> None:
         broadcaster = _import("tf2_ros", "StaticTransformBroadcaster" if static else "TransformBroadcaster")
         message = _import("tf2_msgs.msg", "TFMessage")
-        self._broadcaster = self._publisher = self._message = None
+        self._broadcaster: Any = None  # a tf2_ros broadcaster
+        self._publisher: Publisher[Any] | None = None
+        self._message: Any = None  # the TFMessage class
         if broadcaster is not None:
             self.backend = "tf2_ros"
             self._broadcaster = broadcaster(node)
@@ -59,7 +68,7 @@ class TransformSender:
         else:
             self.backend = "unavailable"
 
-    def send(self, transforms):
+    def send(self, transforms: TransformStamped | Sequence[TransformStamped]) -> None:
         """Broadcast one transform or a list of them; does nothing when :attr:`backend` is ``"unavailable"``."""
         transforms = list(transforms) if isinstance(transforms, (list, tuple)) else [transforms]
         if self._broadcaster is not None:

@@ -12,7 +12,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from localization.map import DEFAULT_MAP, OccupancyGrid, load_map
+from localization.map import OccupancyGrid, load_map
+from localization.map_search import DEFAULT_MAP
 from racesim.messages import Collision, LaserScan, Odometry
 from racesim.render import HumanWindow, Renderer, Scene
 from racesim.simulator import SimConfig, Simulator
@@ -38,7 +39,7 @@ class RaceCarEnv(gymnasium.Env):
     Parameters
     ----------
     map : str, Path or OccupancyGrid
-        A map name on the map search path (the project's ``maps/``, then ``$RACESIM_MAP_PATH``), a map_server
+        A map name on the map search path (the package's maps, then ``$RACELAB_MAP_PATH``), a map_server
         YAML path, or a grid. Its walls are traced once per env (once per map per process) and reused on reset.
     start_pose : sequence of 3 float
         Default base_link start pose ``(x, y, theta)`` in the map frame, m and rad; the car's footprint must lie in

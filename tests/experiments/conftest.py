@@ -20,7 +20,6 @@ SHORT_LOOP = """
     [filter]
     num_particles = 100
     num_beams_per_particle = 60
-    lidar_offset_x = 0.275
     motion_noise = [0.2, 0.2, 0.5]
     motion_noise_floor = [0.004, 0.004, 0.004]
 

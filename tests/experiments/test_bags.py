@@ -39,14 +39,23 @@ def test_the_bag_holds_every_topic_with_its_type(recorded):
         assert stamp == 25_000_000
 
 
-def test_replay_reproduces_the_recorded_run(recorded):
+QUATERNION_CARRIED = ("true_theta", "odom_x", "odom_y", "odom_theta", "error_theta_deg")
+"""Columns made from headings that a bag carries as quaternions: yaw -> quaternion -> yaw may move a heading by
+one unit in the last place, and the dead-reckoned pose is composed onto the first reference pose's heading."""
+
+
+def test_replay_reproduces_the_recorded_run_bit_for_bit(recorded):
     scenario, bag, record = recorded
     replayed = replay_bag(bag, load_map(scenario.map_path), scenario.filter, seed=2)
     for name in TIMESERIES_COLUMNS[:-1]:  # the true speed is not in a bag
-        np.testing.assert_allclose(replayed.timeseries[name], record.timeseries[name], rtol=0, atol=1e-9)
+        if name in QUATERNION_CARRIED:
+            np.testing.assert_allclose(replayed.timeseries[name], record.timeseries[name], rtol=0, atol=1e-12)
+        else:
+            np.testing.assert_array_equal(replayed.timeseries[name], record.timeseries[name], err_msg=name)
     original, again = record.metrics(), replayed.metrics()
-    for key in ("rmse_xy_m", "p95_xy_m", "max_xy_m", "rmse_theta_deg", "mean_convergence_pct"):
-        assert again[key] == pytest.approx(original[key], rel=1e-9)
+    for key in ("rmse_xy_m", "p95_xy_m", "max_xy_m", "mean_convergence_pct"):
+        assert again[key] == original[key], key
+    assert again["rmse_theta_deg"] == pytest.approx(original["rmse_theta_deg"], rel=1e-12)
 
 
 def test_without_a_reference_the_error_metrics_are_absent(recorded):
@@ -68,10 +77,8 @@ def test_a_bag_without_the_topics_names_what_it_has(recorded):
 
 
 def test_the_lidar_offset_comes_from_the_bags_static_transform(recorded):
-    import dataclasses
-
     scenario, bag, record = recorded
-    config = dataclasses.replace(scenario.filter, lidar_offset_x=0.0)
+    config = scenario.filter.replace(lidar_offset_x=0.0)
     replayed = replay_bag(bag, load_map(scenario.map_path), config, seed=2)
     np.testing.assert_allclose(replayed.timeseries["est_x"], record.timeseries["est_x"], atol=1e-9)
 

@@ -89,7 +89,7 @@ class _ScanRecorder(EpisodeListener):
     def __init__(self):
         self.scans = []
 
-    def scan(self, message, estimate, covariance, truth):
+    def scan(self, message, estimate, truth):
         self.scans.append(np.array(message.ranges))
 
 
@@ -145,3 +145,14 @@ def test_the_seed_reports_experiment_on_stata_stays_within_its_goals(stata_map):
     assert metrics["p95_xy_m"] < 0.12
     assert metrics["rmse_theta_deg"] < 1.5
     assert metrics["lost"] is False and metrics["collisions"] == 0
+
+
+def test_a_filter_lidar_offset_that_differs_from_the_mount_is_warned_about(write_scenario):
+    matched = run_episode(load_scenario(write_scenario(duration=0.2)))
+    assert not [w for w in matched.warnings if w["source"] == "scenario"]
+    text = write_scenario(name="mismatch", duration=0.2).read_text()
+    path = write_scenario(name="mismatch", duration=0.2)
+    path.write_text(text.replace("[filter]", "[filter]\nlidar_offset_x = 0.0"))
+    (warning,) = [w for w in run_episode(load_scenario(path)).warnings if w["source"] == "scenario"]
+    assert warning["t"] == 0.0
+    assert "lidar_offset_x is 0.0 m but the car's lidar is mounted 0.275 m ahead" in warning["message"]

@@ -13,7 +13,7 @@ from experiments.drivers import PurePursuitSettings, ScriptedSettings, WallFollo
 from experiments.scenario import load_scenario, scenario_from_table
 from experiments.tables import ScenarioError, tomllib
 from localization.config import FilterConfig
-from localization.map import MapNotFoundError, find_map
+from localization.map_search import MapNotFoundError, find_map
 from racesim.car import F1TENTH, RSS
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
@@ -45,11 +45,10 @@ def read_toml_text(text):
 def test_defaults_are_the_lab_filter_and_the_rss_car(write_scenario):
     scenario = load_scenario(write_scenario())
     assert scenario.sim.car == RSS
-    assert scenario.filter == dataclasses.replace(
-        FilterConfig(),
+    assert scenario.filter == FilterConfig().replace(
         num_particles=100,
         num_beams_per_particle=60,
-        lidar_offset_x=0.275,
+        lidar_offset_x=0.275,  # the RSS car's lidar mount
         motion_noise=(0.2, 0.2, 0.5),
         motion_noise_floor=(0.004, 0.004, 0.004),
     )
@@ -182,3 +181,22 @@ def test_a_path_file_replaces_waypoints(tmp_path):
     (tmp_path / "path.csv").write_text("0,0\n1,x\n")
     with pytest.raises(ScenarioError, match=r"path.csv: line 2: expected two numbers"):
         scenario_from_table(table, "t.toml", tmp_path)
+
+
+def test_the_filter_takes_the_cars_lidar_mount_unless_it_sets_its_own(write_scenario):
+    path = write_scenario(extra="[lidar]\noffset_x = 0.2\n")
+    scenario = load_scenario(path)
+    assert scenario.filter.sensor.lidar_offset_x == scenario.sim.lidar.offset_x == 0.2
+    assert scenario.table["filter"]["lidar_offset_x"] == 0.2  # the resolved table says where the value came from
+    table = tomllib.loads(path.read_text())
+    table["filter"]["lidar_offset_x"] = 0.0  # a deliberate mismatch experiment stays possible
+    mismatched = scenario_from_table(table, "mismatch", path.parent, "mismatch")
+    assert (mismatched.filter.sensor.lidar_offset_x, mismatched.sim.lidar.offset_x) == (0.0, 0.2)
+
+
+def test_a_scenario_names_the_lidars_noise_in_metres(write_scenario):
+    scenario = load_scenario(write_scenario(extra="[lidar]\nsigma_hit_m = 0.03\n"))
+    assert scenario.sim.lidar.sigma_hit_m == 0.03
+    assert scenario.filter.sensor.sigma_hit == 8.0  # the filter's own, in table pixels, untouched
+    with pytest.raises(ScenarioError, match=r"unknown key\(s\) \['sigma_hit'\] in lidar"):
+        load_scenario(write_scenario(name="old", extra="[lidar]\nsigma_hit = 0.03\n"))

@@ -48,7 +48,7 @@ def test_set_and_seed_count(sweep_file):
     [
         ('"filter.motion_noise.7" = [0.1]', r"filter.motion_noise.7: '7' is not an index of a list of 3 items"),
         ('"filter.num_particles" = []', r"grid.filter.num_particles: expected a non-empty list"),
-        ('"filter.num_particles" = [-3]', r"num_particles: expected a positive integer"),
+        ('"filter.num_particles" = [-3]', r"num_particles: expected a value >= 1"),
         ('"filter.colour" = [1]', r"unknown key\(s\) \['colour'\] in filter"),
     ],
 )

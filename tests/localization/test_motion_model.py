@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from localization.geometry import compose, relative, wrap_angle
-from localization.motion_model import MotionModel, OdometryMotionModel
+from localization.motion_model import MotionConfig, MotionModel, OdometryMotionModel
 
 N_SAMPLES = 200_000
 
@@ -105,7 +105,8 @@ def test_a_car_at_rest_diffuses_by_the_floor_alone():
     for i in range(3):
         assert_mean_and_std(body[:, i], 0.0, floor[i])
     # Without a floor a car at rest stays exactly where it is.
-    still = MotionModel(noise=(0.5, 0.5, 0.5), rng=np.random.default_rng(7)).evaluate(np.tile(start, (5, 1)), [0, 0, 0])
+    still_model = MotionModel(noise=(0.5, 0.5, 0.5), noise_floor=(0.0, 0.0, 0.0), rng=np.random.default_rng(7))
+    still = still_model.evaluate(np.tile(start, (5, 1)), [0, 0, 0])
     np.testing.assert_allclose(still, np.tile(start, (5, 1)), atol=1e-15)
 
 
@@ -132,7 +133,7 @@ def test_filter_can_switch_off_noise_and_swap_the_generator():
     first = model.evaluate(particles, [0.5, 0.0, 0.1])
     model.rng = np.random.default_rng(5)
     np.testing.assert_array_equal(model.evaluate(particles, [0.5, 0.0, 0.1]), first)
-    assert model.noise == (0.3, 0.3, 0.3) and model.noise_floor == (0.0, 0.0, 0.0)
+    assert model.noise == (0.3, 0.3, 0.3) and model.noise_floor == MotionConfig().motion_noise_floor
 
 
 @pytest.mark.parametrize("bad", [(0.1, 0.1), (0.1, -0.1, 0.1), (0.1, np.nan, 0.1), (0.1, np.inf, 0.1), "abc", 0.1])

@@ -251,7 +251,7 @@ def test_a_config_builds_the_filter_including_its_motion_model():
     from localization.config import FilterConfig
     from localization.motion_model import OdometryMotionModel
 
-    config = FilterConfig(num_particles=50, motion_model="odometry")
+    config = FilterConfig.from_mapping({"num_particles": 50, "motion_model": "odometry"})
     pf = ParticleFilter(box_room(), rng=np.random.default_rng(0), config=config)
     assert pf.num_particles == 50
     assert isinstance(pf.motion_model, OdometryMotionModel)

@@ -109,12 +109,12 @@ class RecordingSensorModel(SensorModel):
 def _build_filter(grid, odometry, scans):
     """A filter on ``grid`` with recording models, seeded, initialised around the start pose; and its recorder."""
     recorder = Recorder()
-    config = FilterConfig(num_particles=NUM_PARTICLES, range_method="exact")
+    config = FilterConfig.from_mapping({"num_particles": NUM_PARTICLES, "range_method": "exact"})
     rng = np.random.default_rng(SEED)
     motion = RecordingMotionModel(
-        recorder, odometry, noise=config.motion_noise, noise_floor=config.motion_noise_floor, rng=rng
+        recorder, odometry, noise=config.motion.motion_noise, noise_floor=config.motion.motion_noise_floor, rng=rng
     )
-    sensor = RecordingSensorModel(recorder, scans, grid, **config.sensor_model_settings())
+    sensor = RecordingSensorModel(recorder, scans, grid, config=config.sensor)
     pf = ParticleFilter(grid, NUM_PARTICLES, rng=rng, motion_model=motion, sensor_model=sensor, range_method="exact")
     assert pf.motion_model is motion and pf.sensor_model is sensor and pf.rng is rng
     pf.initialize(START_POSE, std=(0.2, 0.2, 0.1))

@@ -138,7 +138,7 @@ def test_bad_settings_are_named():
         SensorModel(grid, invalid_ranges="ignore")
     with pytest.raises(ValueError, match="sigma_hit"):
         SensorModel(grid, sigma_hit=0)
-    with pytest.raises(ValueError, match="alphas"):
+    with pytest.raises(ValueError, match="alpha_hit"):
         SensorModel(grid, alpha_hit=-0.1)
     with pytest.raises(ValueError, match="observation has shape"):
         SensorModel(grid, range_method="exact").log_likelihood(np.zeros((1, 3)), np.ones(3))

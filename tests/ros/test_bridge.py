@@ -2,7 +2,7 @@
 
 Real rclpy and real DDS on loopback. The Stata runs are the seed report's hallway loop without its disturbances
 (20 s, the first 2 s left for convergence); they skip when ``stata_basement`` is not on the map search path
-(``RACESIM_MAP_PATH``, as ``.ci/run`` sets it). Waiting is by condition with fail-safe deadlines, never timed.
+(``RACELAB_MAP_PATH``, as ``.ci/run`` sets it). Waiting is by condition with fail-safe deadlines, never timed.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from experiments.ros_bridge import SimulatorBridge
 from experiments.scenario import load_scenario
 from experiments.tables import read_toml
 from localization.geometry import wrap_angle
-from localization.map import MapNotFoundError, find_map
+from localization.map_search import MapNotFoundError, find_map
 from localization.ros.conversions import (
     covariance_from_ros,
     odometry_msg,
@@ -80,7 +80,7 @@ def stata_loop(tmp_path):
     try:
         find_map("stata_basement")
     except MapNotFoundError:
-        pytest.skip("the Stata basement map is not on the map search path (set RACESIM_MAP_PATH to ../shared/maps)")
+        pytest.skip("the Stata basement map is not on the map search path (set RACELAB_MAP_PATH to ../shared/maps)")
     return lambda **sections: write_scenario(tmp_path, "stata_disturbances", STATA_DURATION_S, **sections)
 
 

@@ -30,7 +30,6 @@ from localization.ros.conversions import (
     yaw_to_quaternion,
 )
 from localization.ros.map_messages import grid_from_msg, grid_to_msg
-from localization.ros.scan_messages import ScanError, scan_arrays, scan_to_msg
 
 SEAM = [-math.pi, -math.pi + 1e-12, math.pi - 1e-12, math.pi]
 
@@ -127,59 +126,6 @@ def test_stamps_convert_exactly_through_nanoseconds():
     assert stamp_to_seconds(Time(sec=1000, nanosec=250_000_000)) == 1000.25
     assert offset_stamp(Time(sec=10, nanosec=100), -0.5) == Time(sec=9, nanosec=500_000_100)
     assert offset_stamp(Time(sec=10, nanosec=900_000_000), 0.2) == Time(sec=11, nanosec=100_000_000)
-
-
-def hokuyo_scan(count=1081, **fields):
-    increment = math.radians(270.0) / 1080
-    msg = scan_to_msg(np.full(count, 2.0), -math.radians(135.0), increment, Time(sec=1))
-    for name, value in fields.items():
-        setattr(msg, name, value)
-    return msg
-
-
-def test_a_hokuyo_scan_gives_its_1081_increasing_angles():
-    scan = scan_arrays(hokuyo_scan())
-    assert scan.ranges.shape == scan.angles.shape == (1081,)
-    assert scan.angles[0] == pytest.approx(-math.radians(135.0)) and scan.angles[-1] == pytest.approx(math.radians(135))
-    assert scan.suspicious == 0
-
-
-def test_a_count_off_by_one_from_the_angles_is_accepted_and_further_is_refused():
-    angle_max = hokuyo_scan().angle_max
-    assert scan_arrays(hokuyo_scan(count=1080, angle_max=angle_max)).ranges.size == 1080
-    assert scan_arrays(hokuyo_scan(count=1082, angle_max=angle_max)).ranges.size == 1082
-    with pytest.raises(ScanError, match=r"1079 ranges but its angles .* describe 1081 beams"):
-        scan_arrays(hokuyo_scan(count=1079, angle_max=angle_max))
-
-
-@pytest.mark.parametrize(
-    ("fields", "message"),
-    [
-        ({"angle_increment": 0.0}, "angle_increment is 0"),
-        ({"angle_increment": math.nan}, "not finite"),
-        ({"angle_min": math.inf}, "not finite"),
-        ({"ranges": [1.0]}, "at least 2"),
-    ],
-)
-def test_a_scan_without_usable_angles_is_refused(fields, message):
-    with pytest.raises(ScanError, match=message):
-        scan_arrays(hokuyo_scan(**fields))
-
-
-def test_a_scan_with_a_negative_increment_is_reversed_into_increasing_angles():
-    msg = scan_to_msg([1.0, 2.0, 3.0], 1.0, -0.5, Time(sec=1))
-    scan = scan_arrays(msg)
-    assert np.array_equal(scan.angles, [0.0, 0.5, 1.0])
-    assert np.array_equal(scan.ranges, [3.0, 2.0, 1.0])
-
-
-def test_nan_and_negative_ranges_are_counted_and_infinities_are_not():
-    ranges = np.full(1081, 2.0)
-    ranges[:3] = [np.nan, -1.0, np.inf]
-    ranges[3] = -np.inf
-    scan = scan_arrays(hokuyo_scan(ranges=ranges.astype(np.float32).tolist()))
-    assert scan.suspicious == 2
-    assert np.isnan(scan.ranges[0]) and scan.ranges[2] == np.inf  # passed on for the sensor model
 
 
 def asymmetric_grid():

@@ -71,9 +71,17 @@ def test_every_filter_setting_and_every_lab_parameter_is_declared_with_its_defau
 
 def test_the_labs_defaults_reach_the_filter_config(node):
     config, settings = node.settings.filter, node.settings
-    assert (config.num_particles, config.num_beams_per_particle, config.scan_theta_discretization) == (200, 100, 500)
-    assert (config.scan_field_of_view, config.lidar_scale_to_map_scale, config.deterministic) == (4.71, 1.0, False)
-    assert config.lidar_offset_x == 0.0
+    assert (config.num_particles, config.sensor.num_beams_per_particle, config.sensor.scan_theta_discretization) == (
+        200,
+        100,
+        500,
+    )
+    assert (config.sensor.scan_field_of_view, config.sensor.lidar_scale_to_map_scale, config.motion.deterministic) == (
+        4.71,
+        1.0,
+        False,
+    )
+    assert config.sensor.lidar_offset_x == 0.0
     assert (settings.scan_topic, settings.odom_topic, settings.map_topic) == ("/scan", "/odom", "/map")
     assert settings.particle_filter_frame == "base_link_pf"
     assert config == FilterConfig()
@@ -90,8 +98,12 @@ def test_overrides_are_read_into_the_filter_config(ros_context):
         particle_filter_frame="/base_link",
     )
     config = node.settings.filter
-    assert (config.num_particles, config.motion_noise, config.lidar_offset_x) == (321, (0.2, 0.1, 0.05), 0.0)
-    assert (config.resampler, config.seed) == ("stratified", 9)
+    assert (config.num_particles, config.motion.motion_noise, config.sensor.lidar_offset_x) == (
+        321,
+        (0.2, 0.1, 0.05),
+        0.0,
+    )
+    assert (config.resampling.resampler, config.seed) == ("stratified", 9)
     assert node.settings.particle_filter_frame == "base_link"  # tf2 refuses a leading slash
     node.destroy_node()
 
@@ -108,7 +120,7 @@ def test_parameters_are_read_once_so_setting_one_later_is_refused(node):
         ([Parameter("lidar_offset_x", value=1)], "parameter 'lidar_offset_x': expected a double (write 1.0, not 1)"),
         ([Parameter("num_particles", value=2.5)], "parameter 'num_particles': expected an integer, got 2.5"),
         ([Parameter("motion_noise", value=[0, 0, 0])], "parameter 'motion_noise': expected a list of 3 doubles"),
-        ([Parameter("num_particles", value=0)], "parameter: num_particles: expected a positive integer, got 0"),
+        ([Parameter("num_particles", value=0)], "parameter: num_particles: expected a value >= 1 particles, got 0"),
         ([Parameter("motion_noise", value=[0.1, 0.1])], "parameter: motion_noise: expected 3 numbers"),
         ([Parameter("range_method", value="raymarch")], "parameter: range_method: expected one of"),
         ([Parameter("publish_tf", value="map")], "parameter 'publish_tf': expected one of"),
@@ -156,7 +168,7 @@ def test_sim_and_car_params_differ_where_the_lab_says(ros_context):
         "/vesc/odom",
         "base_link",
     )
-    assert sim.settings.filter.lidar_offset_x == car.settings.filter.lidar_offset_x == 0.275
+    assert sim.settings.filter.sensor.lidar_offset_x == car.settings.filter.sensor.lidar_offset_x == 0.275
     sim.destroy_node()
     car.destroy_node()
 

@@ -1,0 +1,57 @@
+"""What the filter answers after each scan: the pose estimate and the figures that describe the particle cloud."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class PoseEstimate:
+    """The filter's belief after one scan, computed once.
+
+    Attributes
+    ----------
+    stamp_ns : int
+        Stamp of the scan it answers, integer nanoseconds.
+    mean : ndarray, shape (3,)
+        ``[x, y, theta]`` in the map frame, metres and radians: the weighted mean position and circular mean
+        heading of the particles (read-only).
+    covariance : ndarray, shape (3, 3)
+        Weighted covariance of the particles about ``mean`` in x, y, theta (heading residuals wrapped),
+        m^2, m^2 and rad^2 (read-only).
+    convergence_pct : float
+        Percentage of the particle weight within the convergence radius (0.1 m) of ``mean``: the seed report's
+        convergence.
+    ess : float
+        Effective sample size of the weights, ``1 / sum(w^2)``, in ``[1, num_particles]``.
+    num_particles : int
+    """
+
+    stamp_ns: int
+    mean: np.ndarray
+    covariance: np.ndarray
+    convergence_pct: float
+    ess: float
+    num_particles: int
+
+    def __post_init__(self) -> None:
+        for name in ("mean", "covariance"):
+            array = np.array(getattr(self, name), dtype=float)
+            array.flags.writeable = False
+            object.__setattr__(self, name, array)
+
+    @property
+    def stamp(self) -> float:
+        """``stamp_ns`` in seconds."""
+        return self.stamp_ns / 1e9
+
+    def is_finite(self) -> bool:
+        """Whether every figure is finite (a filter never publishes one that is not)."""
+        return bool(
+            np.all(np.isfinite(self.mean))
+            and np.all(np.isfinite(self.covariance))
+            and np.isfinite(self.convergence_pct)
+            and np.isfinite(self.ess)
+        )
