@@ -30,34 +30,43 @@ from localization.resampling import RESAMPLERS, effective_sample_size
 from localization.sensor_model import SensorModel
 
 _MEAN_CHUNKS = 16
-"""The weighted mean sums particles in this many fixed chunks, so that its bits do not depend on numba's thread
-count."""
+"""Above :data:`_SERIAL_MEAN_PARTICLES` particles the weighted mean sums this many fixed chunks in parallel."""
+_SERIAL_MEAN_PARTICLES = 2048
+"""Up to this many particles the weighted mean is one serial sum: faster than starting threads for so few."""
+
+
+@numba.njit(cache=True, inline="always")
+def _pose_sums(particles: np.ndarray, weights: np.ndarray, start: int, stop: int, out: np.ndarray) -> None:
+    """``out[:] = sum over i in [start, stop) of w_i * (x_i, y_i, cos theta_i, sin theta_i)``, summed in order."""
+    x = y = c = s = 0.0
+    for i in range(start, stop):
+        w = weights[i]
+        x += w * particles[i, 0]
+        y += w * particles[i, 1]
+        c += w * math.cos(particles[i, 2])
+        s += w * math.sin(particles[i, 2])
+    out[0], out[1], out[2], out[3] = x, y, c, s
 
 
 @numba.njit(cache=True, parallel=True)
 def _weighted_pose_mean(particles: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Weighted mean position and weighted circular mean heading in ``[-pi, pi)`` of ``(N, 3)`` particles.
 
-    Each of :data:`_MEAN_CHUNKS` fixed chunks is summed in order on one thread and the chunks are added in order,
-    so any number of threads gives the same bits.
+    The sums run over fixed chunks (one for up to :data:`_SERIAL_MEAN_PARTICLES` particles, :data:`_MEAN_CHUNKS`
+    in parallel above), each summed in order on one thread, and the chunks are added in order: the bits depend on
+    N only, never on numba's thread count.
     """
     n = particles.shape[0]
-    size = (n + _MEAN_CHUNKS - 1) // _MEAN_CHUNKS
-    partial = np.zeros((_MEAN_CHUNKS, 4))
-    for chunk in numba.prange(_MEAN_CHUNKS):
-        x = y = c = s = 0.0
-        for i in range(chunk * size, min(n, (chunk + 1) * size)):
-            w = weights[i]
-            x += w * particles[i, 0]
-            y += w * particles[i, 1]
-            c += w * math.cos(particles[i, 2])
-            s += w * math.sin(particles[i, 2])
-        partial[chunk, 0] = x
-        partial[chunk, 1] = y
-        partial[chunk, 2] = c
-        partial[chunk, 3] = s
+    chunks = 1 if n <= _SERIAL_MEAN_PARTICLES else _MEAN_CHUNKS
+    size = (n + chunks - 1) // chunks
+    partial = np.zeros((chunks, 4))
+    if chunks == 1:
+        _pose_sums(particles, weights, 0, n, partial[0])
+    else:
+        for chunk in numba.prange(chunks):
+            _pose_sums(particles, weights, chunk * size, min(n, (chunk + 1) * size), partial[chunk])
     x = y = c = s = 0.0
-    for chunk in range(_MEAN_CHUNKS):
+    for chunk in range(chunks):
         x += partial[chunk, 0]
         y += partial[chunk, 1]
         c += partial[chunk, 2]
@@ -67,28 +76,23 @@ def _weighted_pose_mean(particles: np.ndarray, weights: np.ndarray) -> np.ndarra
 
 
 @numba.njit(cache=True)
-def _weighted_covariance(particles: np.ndarray, weights: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """Weighted covariance ``(3, 3)`` of ``(N, 3)`` particles about ``mean``, heading residuals wrapped."""
-    out = np.zeros((3, 3))
+def _spread(particles: np.ndarray, weights: np.ndarray, mean: np.ndarray, radius: float) -> tuple[np.ndarray, float]:
+    """The cloud's spread about ``mean``: weighted covariance ``(3, 3)`` (heading residuals wrapped), and the total
+    weight of the particles within ``radius`` of the mean position."""
+    covariance = np.zeros((3, 3))
     residual = np.empty(3)
+    within = 0.0
     for i in range(particles.shape[0]):
+        w = weights[i]
         residual[0] = particles[i, 0] - mean[0]
         residual[1] = particles[i, 1] - mean[1]
         residual[2] = (particles[i, 2] - mean[2] + math.pi) % (2.0 * math.pi) - math.pi
         for a in range(3):
             for b in range(3):
-                out[a, b] += weights[i] * residual[a] * residual[b]
-    return out
-
-
-@numba.njit(cache=True)
-def _weight_within(particles: np.ndarray, weights: np.ndarray, centre: np.ndarray, radius: float) -> float:
-    """Total weight of the particles within ``radius`` of the position ``centre[:2]``."""
-    total = 0.0
-    for i in range(particles.shape[0]):
-        if math.hypot(particles[i, 0] - centre[0], particles[i, 1] - centre[1]) <= radius:
-            total += weights[i]
-    return total
+                covariance[a, b] += w * residual[a] * residual[b]
+        if math.hypot(residual[0], residual[1]) <= radius:
+            within += w
+    return covariance, within
 
 
 @numba.njit(cache=True)
@@ -173,7 +177,11 @@ class ParticleFilter:
         self._lock = threading.RLock()
         if not grid.free.any():
             raise ValueError(f"{grid.name}: the map has no free cell to put particles in")
-        self._beam_cache: tuple[tuple[int, float, float] | None, np.ndarray | None] = (None, None)
+        self._beam_cache: tuple[tuple[int, float, float] | None, np.ndarray, np.ndarray] = (
+            None,
+            np.zeros(0, dtype=np.int64),
+            np.zeros(0),
+        )
         self._log_w_slow: float | None = None
         self._log_w_fast: float | None = None
         self.last_injected = 0
@@ -317,20 +325,27 @@ class ParticleFilter:
         angles = np.asarray(angles, dtype=float)
         if ranges.shape != angles.shape or ranges.ndim != 1 or ranges.size == 0:
             raise ValueError(f"a scan needs as many ranges as angles, got {ranges.shape} and {angles.shape}")
-        if not np.all(np.isfinite(angles)):
-            raise ValueError("scan angles must be finite")
-        beams = self._beams_for(angles)
+        beams, beam_angles = self._beams_for(angles)
         with self._lock:
-            log_likelihood = self.sensor_model.log_likelihood(self._particles, ranges[beams], angles[beams])
+            log_likelihood = self.sensor_model.log_likelihood(self._particles, ranges[beams], beam_angles)
             self._weigh(log_likelihood, beam_count=beams.size)
 
-    def _beams_for(self, angles: np.ndarray) -> np.ndarray:
+    def _beams_for(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The scored beams' indices into a scan and their angles (read-only), computed once per scan geometry.
+
+        A scan with the first and last angle and the count of the previous one has its geometry (a lidar sends
+        the same in every scan), so the angles are checked and the beams chosen only when these change.
+        """
         key = (angles.size, angles[0], angles[-1])
-        cached_key, beams = self._beam_cache
-        if cached_key != key or beams is None:
+        cached_key, beams, beam_angles = self._beam_cache
+        if cached_key != key:
+            if not np.all(np.isfinite(angles)):
+                raise ValueError("scan angles must be finite")
             beams = self.sensor_model.select_beams(angles)
-            self._beam_cache = (key, beams)
-        return beams
+            beam_angles = angles[beams]
+            beam_angles.flags.writeable = False
+            self._beam_cache = (key, beams, beam_angles)
+        return beams, beam_angles
 
     def _weigh(self, log_likelihood: np.ndarray, beam_count: int) -> None:
         n = self.num_particles
@@ -402,7 +417,7 @@ class ParticleFilter:
     def covariance(self) -> np.ndarray:
         """Weighted covariance ``(3, 3)`` of the particles about the estimate, heading residuals wrapped."""
         with self._lock:
-            return _weighted_covariance(self._particles, self._belief_weights(), self._estimate())
+            return _spread(self._particles, self._belief_weights(), self._estimate(), 0.0)[0]
 
     def effective_sample_size(self) -> float:
         """``1 / sum(w^2)`` of the normalised weights: N for uniform weights, 1 when one particle holds all."""
@@ -416,7 +431,7 @@ class ParticleFilter:
         """
         radius = self.config.convergence_radius if radius is None else radius
         with self._lock:
-            return 100.0 * _weight_within(self._particles, self._belief_weights(), self._estimate(), float(radius))
+            return 100.0 * _spread(self._particles, self._belief_weights(), self._estimate(), float(radius))[1]
 
     def pose_estimate(self, stamp_ns: int = 0) -> PoseEstimate:
         """The estimate with its covariance, convergence and effective sample size, from one weighted mean.
@@ -429,11 +444,12 @@ class ParticleFilter:
         with self._lock:
             weights = self._belief_weights()
             mean = _weighted_pose_mean(self._particles, weights)
+            covariance, within = _spread(self._particles, weights, mean, self.config.convergence_radius)
             return PoseEstimate(
                 stamp_ns=int(stamp_ns),
                 mean=mean,
-                covariance=_weighted_covariance(self._particles, weights, mean),
-                convergence_pct=100.0 * _weight_within(self._particles, weights, mean, self.config.convergence_radius),
+                covariance=covariance,
+                convergence_pct=100.0 * within,
                 ess=float(1.0 / np.dot(self._weights, self._weights)),
                 num_particles=self.num_particles,
             )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,9 +50,5 @@ class PoseEstimate:
 
     def is_finite(self) -> bool:
         """Whether every figure is finite (a filter never publishes one that is not)."""
-        return bool(
-            np.all(np.isfinite(self.mean))
-            and np.all(np.isfinite(self.covariance))
-            and np.isfinite(self.convergence_pct)
-            and np.isfinite(self.ess)
-        )
+        figures = [*self.mean.tolist(), *self.covariance.ravel().tolist(), self.convergence_pct, self.ess]
+        return all(map(math.isfinite, figures))

@@ -199,6 +199,7 @@ class SensorModel:
         options = {"theta_discretization": config.scan_theta_discretization} if config.range_method == "lookup" else {}
         self.range_method = raycast.range_method(grid, config.range_method, max_range=self.max_range, **options)
         self.sensor_model_table: np.ndarray | None = None
+        self._bins_cache: tuple[np.ndarray | None, np.ndarray] = (None, np.zeros(0))
         self.precompute_sensor_model()
 
     def precompute_sensor_model(self) -> None:
@@ -279,7 +280,7 @@ class SensorModel:
                 method.table,
                 method.free_index,
                 grid_poses,
-                method.beam_bins(angles),
+                self._beam_bins(method, angles),
                 method.bins_per_radian,
                 method.quantum,
                 z_px,
@@ -293,6 +294,15 @@ class SensorModel:
             ranges = method.ranges(lidar, angles)
             _log_likelihood_ranges(ranges, z_px, self._log_table, inv_px, out)
         return out * self.squash_exponent
+
+    def _beam_bins(self, method: LookupRangeMethod, angles: np.ndarray) -> np.ndarray:
+        """The lookup's heading bins of the beams; kept for the last read-only angles array (the filter passes the
+        same one for every scan of a lidar)."""
+        cached_angles, bins = self._bins_cache
+        if angles is not cached_angles:
+            bins = method.beam_bins(angles)
+            self._bins_cache = (angles if not angles.flags.writeable else None, bins)
+        return bins
 
     def evaluate(self, particles: np.ndarray, observation: np.ndarray) -> np.ndarray:
         """The lab's sensor model: the squashed product of beam likelihoods at each particle.
