@@ -24,7 +24,10 @@ are NaN and the error metrics are absent.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +52,7 @@ from localization.geometry import (
     quaternion_to_yaw,
     yaw_to_quaternion,
 )
+from localization.odometry import DEFAULT_MAX_DT
 from localization.pipeline import Localizer, PipelineWarning
 from localization.scan_geometry import ScanAngleCache, ScanGeometryError
 
@@ -218,23 +222,95 @@ def _pose_of(msg):
     return np.array([p.x, p.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
 
 
-def replay_bag(
-    bag_dir,
-    grid,
-    config,
-    seed=0,
-    scan_topic="/scan",
-    odom_topic="/odom",
-    truth_topic="/ground_truth",
-    initial_std=(0.1, 0.1, 0.1),
-    source=None,
-):
-    """Run the particle filter offline on a bag's scans and odometry.
+@dataclass(frozen=True)
+class ReplayOptions:
+    """How a bag is replayed.
+
+    Attributes
+    ----------
+    scan_topic, odom_topic : str
+        sensor_msgs/LaserScan and nav_msgs/Odometry topics (only the odometry's twist drives the filter).
+    reference_topic : str or None
+        A nav_msgs/Odometry, geometry_msgs/PoseStamped or PoseWithCovarianceStamped reference pose topic for the
+        error columns; None for none. Used when the bag has it; with ``reference_required`` a bag without it is
+        an error.
+    reference_required : bool
+        Whether the reference topic was asked for by name (a bag without it is then an error, not a quiet
+        replay without errors).
+    initial : str or tuple of 3 float
+        How the filter starts at the first scan: ``"reference"`` (the bag's /initialpose before its first scan,
+        else a cloud of ``initial_std`` around the reference pose, else the whole map with a warning),
+        ``"global"`` (uniform over the map's free space) or an ``(x, y, yaw)`` pose in metres and radians. With
+        ``"global"`` or a pose, an /initialpose before the first scan is ignored; later ones apply, as on the
+        car.
+    initial_std : tuple of 3 float
+        Standard deviations of the initial cloud in x, y (m) and yaw (rad).
+    max_odometry_dt : float
+        Longest interval one odometry message's twist is integrated over, s (logs with sparse odometry need
+        more than the car's default).
+    """
+
+    scan_topic: str = "/scan"
+    odom_topic: str = "/odom"
+    reference_topic: str | None = "/ground_truth"
+    reference_required: bool = False
+    initial: str | tuple = "reference"
+    initial_std: tuple = (0.1, 0.1, 0.1)
+    max_odometry_dt: float = DEFAULT_MAX_DT
+
+    def __post_init__(self):
+        initial = self.initial
+        if isinstance(initial, str):
+            if initial not in INITIAL_MODES:
+                raise ValueError(f"initial: expected one of {list(INITIAL_MODES)} or x,y,yaw, got {initial!r}")
+        elif not (len(initial) == 3 and all(math.isfinite(float(v)) for v in initial)):
+            raise ValueError(f"initial: expected a pose of 3 finite numbers x, y, yaw, got {initial!r}")
+        if not (len(self.initial_std) == 3 and all(math.isfinite(v) and v >= 0 for v in self.initial_std)):
+            raise ValueError(f"initial_std: expected 3 non-negative numbers (m, m, rad), got {self.initial_std!r}")
+        if not (math.isfinite(self.max_odometry_dt) and self.max_odometry_dt > 0):
+            raise ValueError(f"max_odometry_dt: expected a positive number of seconds, got {self.max_odometry_dt!r}")
+
+
+INITIAL_MODES = ("reference", "global")
+"""The named ways a replay starts; an (x, y, yaw) pose is the third."""
+
+
+@contextlib.contextmanager
+def open_bag(bag_dir):
+    """A rosbags reader of a ROS 2 bag folder (or ROS 1 bag file), closed on exit.
+
+    rosbags takes any path ending in ``.bag`` for a ROS 1 file; a folder that holds a rosbag2 ``metadata.yaml`` is
+    a ROS 2 bag whatever its name, so such a folder named ``*.bag`` is opened through a link without the suffix.
+
+    Raises
+    ------
+    BagError
+        If the path is missing or is not a readable bag.
+    """
+    from rosbags.highlevel import AnyReader
+
+    bag_dir = Path(bag_dir)
+    with contextlib.ExitStack() as stack:
+        path = bag_dir
+        if bag_dir.suffix == ".bag" and (bag_dir / "metadata.yaml").is_file():
+            path = Path(stack.enter_context(tempfile.TemporaryDirectory())) / bag_dir.stem
+            path.symlink_to(bag_dir.resolve(), target_is_directory=True)
+        try:
+            reader = AnyReader([path], default_typestore=_typestore())
+            reader.open()
+        except Exception as exc:  # rosbags raises its own error types for missing or damaged bags
+            raise BagError(f"{bag_dir}: cannot open as a ROS 2 bag: {exc}") from None
+        stack.callback(reader.close)
+        yield reader
+
+
+def replay_bag(bag_dir, grid, config, seed=0, options=None, source=None):
+    """Run the particle filter offline on a bag's scans and odometry, through the pipeline the node runs.
 
     Parameters
     ----------
     bag_dir : path
-        A rosbag2 folder (any ROS 2 distribution's; read with rosbags).
+        A rosbag2 folder (any ROS 2 distribution's, any name; read with rosbags).
     grid : OccupancyGrid
         The map to localise in.
     config : localization.config.FilterConfig
@@ -242,59 +318,42 @@ def replay_bag(
         frame, if it has one.
     seed : int
         The filter's generator is ``default_rng(seed_streams(seed)[1])``, as in a simulated run of that seed.
-    scan_topic, odom_topic : str
-        sensor_msgs/LaserScan and nav_msgs/Odometry topics (only the odometry's twist is used).
-    truth_topic : str or None
-        A nav_msgs/Odometry or geometry_msgs/PoseStamped reference pose topic, used for the error if present.
-    initial_std : tuple of 3 float
-        Cloud around the first reference pose when the bag has no /initialpose before its first scan.
+    options : ReplayOptions, optional
+        Topics, the reference, the start and the odometry gap; the defaults when omitted.
     source : ReplaySource, optional
         Stored as the record's ``scenario`` (for the manifest and resolved settings).
 
     Returns
     -------
     EpisodeRecord
+        Every message the pipeline dropped or warned about is in its ``warnings``.
 
     Raises
     ------
     BagError
-        If the bag lacks the scan or odometry topic (the message lists the topics it has).
+        If the bag cannot be read, or lacks the scan or odometry topic or a required reference topic (the
+        message lists the topics it has).
     """
-    from rosbags.highlevel import AnyReader
-
+    options = ReplayOptions() if options is None else options
     bag_dir = Path(bag_dir)
-    try:
-        reader = AnyReader([bag_dir], default_typestore=_typestore())
-        reader.open()
-    except Exception as exc:  # rosbags raises its own error types for missing or damaged bags
-        raise BagError(f"{bag_dir}: cannot open as a ROS 2 bag: {exc}") from None
-    try:
+    with open_bag(bag_dir) as reader:
         topics = _topics(reader)
         listing = ", ".join(f"{t} ({m})" for t, m in sorted(topics.items())) or "no topics"
-        for topic, wanted in ((scan_topic, "sensor_msgs/msg/LaserScan"), (odom_topic, "nav_msgs/msg/Odometry")):
-            if topics.get(topic) != wanted:
-                raise BagError(f"{bag_dir}: no {wanted} topic {topic}; the bag has {listing}")
+        wanted = [(options.scan_topic, "sensor_msgs/msg/LaserScan"), (options.odom_topic, "nav_msgs/msg/Odometry")]
+        for topic, kind in wanted:
+            if topics.get(topic) != kind:
+                raise BagError(f"{bag_dir}: no {kind} topic {topic}; the bag has {listing}")
+        reference = options.reference_topic
+        if reference is not None and reference not in topics:
+            if options.reference_required:
+                raise BagError(f"{bag_dir}: no reference pose topic {reference}; the bag has {listing}")
+            reference = None
         if config.sensor.lidar_offset_x == 0.0:
-            offset = _lidar_offset_from_tf(reader, scan_topic)
+            offset = _lidar_offset_from_tf(reader, options.scan_topic)
             if offset is not None:
                 config = config.replace(lidar_offset_x=offset)
-        use_truth = truth_topic is not None and truth_topic in topics
-        wanted_topics = {scan_topic, odom_topic, "/initialpose"} | ({truth_topic} if use_truth else set())
-        connections = [c for c in reader.connections if c.topic in wanted_topics]
-        return _replay(
-            reader,
-            connections,
-            grid,
-            config,
-            seed,
-            scan_topic,
-            odom_topic,
-            truth_topic if use_truth else None,
-            initial_std,
-            source,
-        )
-    finally:
-        reader.close()
+        replay = _Replay(grid, config, seed, dataclasses.replace(options, reference_topic=reference))
+        return replay.run(reader, source)
 
 
 def _lidar_offset_from_tf(reader, scan_topic):
@@ -335,77 +394,129 @@ def _stamp_ns(header):
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
-def _replay(reader, connections, grid, config, seed, scan_topic, odom_topic, truth_topic, initial_std, source):
-    localizer = Localizer(grid, config, np.random.default_rng(seed_streams(seed)[1]))
-    angle_cache = ScanAngleCache()
-    reference, reference_stamp, odometry_origin = None, -math.inf, None
-    odometry_pose = np.full(3, np.nan)
-    rows, snapshot_times, snapshots = [], [], []
-    started = time.perf_counter()
-    priority = {"/initialpose": 0, truth_topic: 1, odom_topic: 2, scan_topic: 3}
-    for connection, raw in messages_in_time_order(reader, connections, priority):
-        msg = reader.deserialize(raw, connection.msgtype)
-        topic = connection.topic
-        stamp_ns = _stamp_ns(msg.header)
-        if topic == "/initialpose":
+class _Replay:
+    """One replay: the bag's messages in time order into a Localizer, and the time series of its answers."""
+
+    def __init__(self, grid, config, seed, options):
+        self.options = options
+        self.localizer = Localizer(
+            grid, config, np.random.default_rng(seed_streams(seed)[1]), max_odometry_dt=options.max_odometry_dt
+        )
+        self.seed = seed
+        self.angle_cache = ScanAngleCache()
+        self.reference, self.reference_stamp, self.odometry_origin = None, -math.inf, None
+        self.odometry_pose = np.full(3, np.nan)
+        self.rows, self.snapshot_times, self.snapshots = [], [], []
+
+    def warn(self, stamp_ns, source, message):
+        self.localizer.warnings.append(PipelineWarning(stamp_ns, source, message))
+
+    def run(self, reader, source):
+        options = self.options
+        topics = {options.scan_topic, options.odom_topic, "/initialpose", options.reference_topic} - {None}
+        connections = [c for c in reader.connections if c.topic in topics]
+        priority = {"/initialpose": 0, options.reference_topic: 1, options.odom_topic: 2, options.scan_topic: 3}
+        handlers = {
+            "/initialpose": self.initial_pose,
+            options.reference_topic: self.reference_pose,
+            options.odom_topic: self.odometry,
+            options.scan_topic: self.scan,
+        }
+        started = time.perf_counter()
+        for connection, raw in messages_in_time_order(reader, connections, priority):
             try:
-                pose = _pose_of(msg.pose.pose)
-            except ValueError as exc:
-                localizer.warnings.append(PipelineWarning(stamp_ns, "initial_pose", f"ignored /initialpose: {exc}"))
+                msg = reader.deserialize(raw, connection.msgtype)
+            except Exception as exc:  # a damaged message: rosbags raises its own error types
+                self.warn(None, connection.topic, f"ignored a message that cannot be decoded: {exc}")
                 continue
-            if localizer.on_initial_pose(pose, planar_covariance_from_6x6(msg.pose.covariance), stamp_ns):
-                odometry_origin = pose if odometry_origin is None else odometry_origin
-        elif topic == truth_topic:
+            handlers[connection.topic](msg, _stamp_ns(msg.header))
+        wall = time.perf_counter() - started
+        if not self.rows:
+            raise BagError(f"{reader.paths[0]}: the bag has no usable messages on {options.scan_topic}")
+        table = np.array(self.rows, dtype=float)
+        return EpisodeRecord(
+            scenario=source,
+            seed=self.seed,
+            timeseries={name: table[:, i] for i, name in enumerate(TIMESERIES_COLUMNS)},
+            particle_times=np.array(self.snapshot_times),
+            particles=np.array(self.snapshots, dtype=np.float32).reshape(len(self.snapshots), -1, 3),
+            disturbances=[],
+            collisions=[],
+            warnings=[warning_entry(w) for w in self.localizer.warnings],
+            sim_s=float(table[-1, 0] - table[0, 0]),
+            wall_s=wall,
+        )
+
+    def initial_pose(self, msg, stamp_ns):
+        if not self.localizer.initialized and self.options.initial != "reference":
+            self.warn(
+                stamp_ns,
+                "initial_pose",
+                f"ignored /initialpose before the first scan: initial is {self.options.initial!r}",
+            )
+            return
+        try:
+            pose = _pose_of(msg.pose.pose)
+        except ValueError as exc:
+            self.warn(stamp_ns, "initial_pose", f"ignored /initialpose: {exc}")
+            return
+        if self.localizer.on_initial_pose(pose, planar_covariance_from_6x6(msg.pose.covariance), stamp_ns):
+            self.odometry_origin = pose if self.odometry_origin is None else self.odometry_origin
+
+    def reference_pose(self, msg, stamp_ns):
+        pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
+        try:
+            self.reference = _pose_of(pose)
+        except ValueError as exc:
+            self.warn(stamp_ns, "reference", f"ignored a reference pose: {exc}")
+            return
+        self.reference_stamp = stamp_ns / 1e9
+        self.odometry_origin = self.reference if self.odometry_origin is None else self.odometry_origin
+
+    def odometry(self, msg, stamp_ns):
+        twist = msg.twist.twist
+        self.localizer.on_odometry(stamp_ns, twist.linear.x, twist.linear.y, twist.angular.z)
+        if self.odometry_origin is not None:
             try:
-                reference = _pose_of(msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose)
+                self.odometry_pose = compose(self.odometry_origin, _pose_of(msg.pose.pose))
             except ValueError:
-                continue  # a reference pose without a heading is no reference
-            reference_stamp = stamp_ns / 1e9
-            odometry_origin = reference if odometry_origin is None else odometry_origin
-        elif topic == odom_topic:
-            twist = msg.twist.twist
-            localizer.on_odometry(stamp_ns, twist.linear.x, twist.linear.y, twist.angular.z)
-            if odometry_origin is not None:
-                try:
-                    odometry_pose = compose(odometry_origin, _pose_of(msg.pose.pose))
-                except ValueError:
-                    pass  # the dead-reckoned pose is only drawn; the twist is what the filter uses
-        elif topic == scan_topic:
-            stamp = stamp_ns / 1e9
-            if not localizer.initialized:
-                if reference is None:
-                    localizer.initialize_global()
-                else:
-                    localizer.on_initial_pose(reference, np.diag(np.square(initial_std)), stamp_ns)
-            ranges = np.asarray(msg.ranges, dtype=np.float32)
-            try:
-                angles = angle_cache.angles(msg.angle_min, msg.angle_increment, ranges.size, msg.angle_max)
-            except ScanGeometryError as exc:
-                localizer.warnings.append(PipelineWarning(stamp_ns, "scan", f"ignored a scan: {exc}"))
-                continue
-            estimate = localizer.on_scan(stamp_ns, ranges, angles)
-            if estimate is None:
-                continue
-            fresh = reference is not None and stamp - reference_stamp <= REFERENCE_MAX_AGE_S
-            truth = reference if fresh else np.full(3, np.nan)
-            rows.append(timeseries_row(stamp, truth, estimate, odometry_pose, math.nan))
-            if not snapshot_times or stamp - snapshot_times[-1] >= 1.0 / Recording.particle_snapshot_hz - 1e-9:
-                snapshot_times.append(stamp)
-                snapshots.append(decimate_particles(localizer.filter.particles, Recording.particle_snapshot_count))
-    wall = time.perf_counter() - started
-    if not rows:
-        raise BagError(f"{reader.paths[0]}: the bag has no usable messages on {scan_topic}")
-    table = np.array(rows, dtype=float)
-    timeseries = {name: table[:, i] for i, name in enumerate(TIMESERIES_COLUMNS)}
-    return EpisodeRecord(
-        scenario=source,
-        seed=seed,
-        timeseries=timeseries,
-        particle_times=np.array(snapshot_times),
-        particles=np.array(snapshots, dtype=np.float32).reshape(len(snapshots), -1, 3),
-        disturbances=[],
-        collisions=[],
-        warnings=[warning_entry(w) for w in localizer.warnings],
-        sim_s=float(table[-1, 0] - table[0, 0]),
-        wall_s=wall,
-    )
+                pass  # the dead-reckoned pose is only drawn; the twist is what the filter uses
+
+    def start(self, stamp_ns):
+        """Place the particles at the first scan, as ``options.initial`` says."""
+        initial, std = self.options.initial, np.square(self.options.initial_std)
+        if initial == "global":
+            self.localizer.initialize_global()
+        elif initial == "reference" and self.reference is not None:
+            self.localizer.on_initial_pose(self.reference, np.diag(std), stamp_ns)
+        elif initial == "reference":
+            self.warn(
+                stamp_ns,
+                "initial_pose",
+                "no /initialpose and no reference pose before the first scan: "
+                "spreading the particles over the whole map",
+            )
+            self.localizer.initialize_global()
+        else:
+            self.localizer.on_initial_pose(np.asarray(initial, dtype=float), np.diag(std), stamp_ns)
+
+    def scan(self, msg, stamp_ns):
+        if not self.localizer.initialized:
+            self.start(stamp_ns)
+        ranges = np.asarray(msg.ranges, dtype=np.float32)
+        try:
+            angles = self.angle_cache.angles(msg.angle_min, msg.angle_increment, ranges.size, msg.angle_max)
+        except ScanGeometryError as exc:
+            self.warn(stamp_ns, "scan", f"ignored a scan: {exc}")
+            return
+        estimate = self.localizer.on_scan(stamp_ns, ranges, angles)
+        if estimate is None:
+            return
+        stamp = stamp_ns / 1e9
+        fresh = self.reference is not None and stamp - self.reference_stamp <= REFERENCE_MAX_AGE_S
+        truth = self.reference if fresh else np.full(3, np.nan)
+        self.rows.append(timeseries_row(stamp, truth, estimate, self.odometry_pose, math.nan))
+        if not self.snapshot_times or stamp - self.snapshot_times[-1] >= 1.0 / Recording.particle_snapshot_hz - 1e-9:
+            self.snapshot_times.append(stamp)
+            particles = self.localizer.filter.particles
+            self.snapshots.append(decimate_particles(particles, Recording.particle_snapshot_count))

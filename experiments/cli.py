@@ -14,6 +14,7 @@ that does not read, a missing map or results folder), 130 on Ctrl-C, 141 when th
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -88,7 +89,7 @@ def format_metrics(metrics):
         f"collisions: {metrics.get('collisions', 0)}",
         f"{number('sim_s', 1)} s simulated in {number('wall_s', 2)} s: {number('realtime_factor', 1)}x real time",
     ]
-    for item in metrics.get("reconvergence_s", []):
+    for item in metrics.get("reconvergence_s") or []:
         seconds = "never" if item["seconds"] is None else f"{item['seconds']:.2f} s"
         lines.append(f"  {item['kind']} at {item['start_s']:.1f} s: back under 0.2 m after {seconds}")
     return "\n".join(lines)
@@ -153,7 +154,8 @@ def command_record(args):
 
 
 def command_replay(args):
-    from experiments.bags import ReplaySource, replay_bag
+    from experiments.bags import ReplayOptions, ReplaySource, replay_bag
+    from experiments.filter_settings_file import read_filter_settings
     from experiments.scenario import load_scenario
     from localization.config import FilterConfig
     from localization.map import load_map
@@ -166,27 +168,43 @@ def command_replay(args):
         config, map_path = FilterConfig(), find_map(args.map)
     else:
         raise UsageError("replay needs the map: give --map MAP, or --scenario FILE whose map and filter to use")
+    topics = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic}
+    max_odometry_dt = args.max_odometry_dt
+    if args.config:
+        settings = read_filter_settings(args.config)
+        config = _replaced(config, settings.filter, args.config)
+        for line in settings.notes:
+            _say(args, line)
+        topics = {name: settings.node.get(name, value) for name, value in topics.items()}
+        max_odometry_dt = settings.node.get("max_odometry_dt", max_odometry_dt)
+    config = _replaced(config, dict(_setting(item) for item in args.set), "--set")
     if args.lidar_offset is not None:
         config = config.replace(lidar_offset_x=args.lidar_offset)
+    reference = DEFAULT_REFERENCE_TOPIC if args.reference is None else args.reference
+    try:
+        options = ReplayOptions(
+            **{name: value for name, value in topics.items() if value is not None},
+            reference_topic=reference or None,
+            reference_required=reference not in ("", DEFAULT_REFERENCE_TOPIC),
+            initial=args.initial,
+            initial_std=args.initial_std,
+            **({} if max_odometry_dt is None else {"max_odometry_dt": max_odometry_dt}),
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     bag = Path(args.bag)
     table = {
         "bag": str(bag.resolve()),
         "map": str(map_path),
         "seed": args.seed,
-        "topics": {"scan": args.scan_topic, "odom": args.odom_topic, "truth": args.truth_topic},
+        "topics": {"scan": options.scan_topic, "odom": options.odom_topic, "reference": options.reference_topic or ""},
+        "initial": list(options.initial) if isinstance(options.initial, tuple) else options.initial,
+        "initial_std": list(options.initial_std),
+        "max_odometry_dt": options.max_odometry_dt,
         "filter": {k: list(v) if isinstance(v, tuple) else v for k, v in config.flat().items()},
     }
-    source = ReplaySource(name=f"replay_{bag.name}", source=str(bag), map_path=map_path, table=table)
-    record = replay_bag(
-        bag,
-        load_map(map_path),
-        config,
-        seed=args.seed,
-        scan_topic=args.scan_topic,
-        odom_topic=args.odom_topic,
-        truth_topic=args.truth_topic or None,
-        source=source,
-    )
+    source = ReplaySource(name=f"replay_{bag.stem}", source=str(bag), map_path=map_path, table=table)
+    record = replay_bag(bag, load_map(map_path), config, seed=args.seed, options=options, source=source)
     out = Path(args.out) if args.out else new_run_dir(args.results, source.name, git_state())
     write_run(record, record.metrics(), out)
     if args.figures:
@@ -196,7 +214,56 @@ def command_replay(args):
             _say(args, f"figure {path}")
     print(out)
     _say(args, format_metrics(record.metrics()))
+    if record.warnings:
+        _say(args, f"{len(record.warnings)} warning(s) about the bag's messages in {out / 'events.json'}")
     return EXIT_OK
+
+
+DEFAULT_REFERENCE_TOPIC = "/ground_truth"
+
+
+def _replaced(config, values, source):
+    """``config`` with flat filter settings replaced; a bad name or value is a usage error naming ``source``."""
+    try:
+        return config.replace(source=str(source), **values)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _setting(item):
+    """``KEY=VALUE`` from ``--set`` as ``(key, value)``, the value read as TOML (``0.8``, ``[0.1, 0.1, 0.2]``,
+    ``"odometry"``) or else taken as a bare string (``odometry``)."""
+    key, sep, text = item.partition("=")
+    if not sep or not key.strip():
+        raise UsageError(f"--set {item!r}: expected KEY=VALUE, e.g. --set num_particles=500")
+    from experiments.tables import tomllib
+
+    try:
+        value = tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    return key.strip(), value
+
+
+def _initial(text):
+    """``--initial``: ``reference``, ``global`` or ``x,y,yaw`` (m, m, rad)."""
+    if text in ("reference", "global"):
+        return text
+    return _numbers(text, 3, "--initial", "reference, global or x,y,yaw (m, m, rad)")
+
+
+def _initial_std(text):
+    return _numbers(text, 3, "--initial-std", "three standard deviations sx,sy,syaw (m, m, rad)")
+
+
+def _numbers(text, count, option, expected):
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != count or not all(map(math.isfinite, values)):
+        raise argparse.ArgumentTypeError(f"{option}: expected {expected}, got {text!r}")
+    return values
 
 
 def command_bench(args):
@@ -244,13 +311,47 @@ def build_parser():
     record.set_defaults(handler=command_record)
 
     replay = commands.add_parser("replay", parents=[common], help="run the filter offline on a ROS 2 bag")
-    replay.add_argument("bag", help="a rosbag2 folder (from the car, or from racelab record)")
+    replay.add_argument("bag", help="a rosbag2 folder, whatever its name (from the car, or racelab record)")
     replay.add_argument("--map", help="map name or YAML path (default: the --scenario's)")
     replay.add_argument("--scenario", help="take the filter settings (and map) from this scenario file")
-    replay.add_argument("--scan-topic", default="/scan", help="sensor_msgs/LaserScan topic (default /scan)")
-    replay.add_argument("--odom-topic", default="/odom", help="nav_msgs/Odometry topic (default /odom)")
     replay.add_argument(
-        "--truth-topic", default="/ground_truth", help="reference pose topic for the error, '' for none"
+        "--config",
+        help="filter settings from a file: a scenario's [filter] (or a flat TOML table), or the node's params YAML "
+        "(particle_filter: ros__parameters: ...; its scan_topic, odom_topic and max_odometry_dt apply too)",
+    )
+    replay.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="one filter setting by its name, after --config (repeatable): --set num_particles=500",
+    )
+    replay.add_argument("--scan-topic", help="sensor_msgs/LaserScan topic (default /scan)")
+    replay.add_argument("--odom-topic", help="nav_msgs/Odometry topic (default /odom)")
+    replay.add_argument(
+        "--reference",
+        "--truth-topic",
+        dest="reference",
+        help=f"reference pose topic for the error (default {DEFAULT_REFERENCE_TOPIC} when the bag has it); '' for none",
+    )
+    replay.add_argument(
+        "--initial",
+        type=_initial,
+        default="reference",
+        help="start: reference (the bag's /initialpose, else its first reference pose), global (the whole map) or "
+        "x,y,yaw (m, m, rad); default reference",
+    )
+    replay.add_argument(
+        "--initial-std",
+        type=_initial_std,
+        default=(0.1, 0.1, 0.1),
+        metavar="SX,SY,SYAW",
+        help="spread of the initial cloud around a pose, m, m, rad (default 0.1,0.1,0.1)",
+    )
+    replay.add_argument(
+        "--max-odometry-dt",
+        type=float,
+        help="longest gap one odometry message is integrated over, s (default 0.5, the car's)",
     )
     replay.add_argument("--lidar-offset", type=float, help="lidar ahead of base_link, m (default: the bag's tf)")
     replay.add_argument("--seed", type=int, default=0, help="seed of the filter's generator (default 0)")

@@ -7,11 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from experiments.bags import TOPICS, BagError, record_bag, replay_bag
+from experiments.bags import TOPICS, BagError, ReplayOptions, record_bag, replay_bag
 from experiments.cli import EXIT_OK, EXIT_USAGE, main
 from experiments.scenario import load_scenario
+from experiments.tables import tomllib
 from experiments.timeseries import TIMESERIES_COLUMNS
-from localization.map import load_map
+from localization.config import FilterConfig
+from localization.map import OccupancyGrid, load_map
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +62,9 @@ def test_replay_reproduces_the_recorded_run_bit_for_bit(recorded):
 
 def test_without_a_reference_the_error_metrics_are_absent(recorded):
     scenario, bag, _ = recorded
-    record = replay_bag(bag, load_map(scenario.map_path), scenario.filter, seed=2, truth_topic=None)
+    record = replay_bag(
+        bag, load_map(scenario.map_path), scenario.filter, seed=2, options=ReplayOptions(reference_topic=None)
+    )
     assert np.all(np.isnan(record.timeseries["error_xy_m"]))
     metrics = record.metrics()
     assert metrics["rmse_xy_m"] is None and metrics["lost"] is None
@@ -70,7 +74,7 @@ def test_without_a_reference_the_error_metrics_are_absent(recorded):
 def test_a_bag_without_the_topics_names_what_it_has(recorded):
     scenario, bag, _ = recorded
     with pytest.raises(BagError) as error:
-        replay_bag(bag, load_map(scenario.map_path), scenario.filter, scan_topic="/hokuyo/scan")
+        replay_bag(bag, load_map(scenario.map_path), scenario.filter, options=ReplayOptions(scan_topic="/hokuyo/scan"))
     message = str(error.value)
     assert "no sensor_msgs/msg/LaserScan topic /hokuyo/scan" in message
     assert "/odom (nav_msgs/msg/Odometry)" in message and "/scan (sensor_msgs/msg/LaserScan)" in message
@@ -95,3 +99,125 @@ def test_record_and_replay_commands(four_second_scenario, tmp_path, capsys):
     assert "replay needs the map" in capsys.readouterr().err
     assert main(["replay", str(tmp_path / "nothing"), "--map", "basement_loop", "--quiet"]) == EXIT_USAGE
     assert "cannot open as a ROS 2 bag" in capsys.readouterr().err
+
+
+def test_a_bag_folder_named_dot_bag_is_read_as_ros_2(four_second_scenario, tmp_path):
+    scenario = load_scenario(four_second_scenario)
+    bag = tmp_path / "run.bag"
+    record = record_bag(scenario, bag, seed=2)
+    replayed = replay_bag(bag, load_map(scenario.map_path), scenario.filter, seed=2)
+    np.testing.assert_array_equal(replayed.timeseries["est_x"], record.timeseries["est_x"])
+
+
+def test_replay_without_a_reference_writes_its_files_and_exits_zero(recorded, tmp_path, capsys):
+    _, bag, _ = recorded
+    out = tmp_path / "replay"
+    assert main(["replay", str(bag), "--map", "basement_loop", "--truth-topic", "", "--out", str(out)]) == EXIT_OK
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["rmse_xy_m"] is None and metrics["mean_convergence_pct"] > 50.0
+    assert "position RMSE n/a m" in capsys.readouterr().err
+
+
+def test_a_reference_topic_asked_for_by_name_must_be_in_the_bag(recorded, tmp_path, capsys):
+    _, bag, _ = recorded
+    arguments = ["replay", str(bag), "--map", "basement_loop", "--reference", "/vicon/pose", "--out", str(tmp_path)]
+    assert main(arguments) == EXIT_USAGE
+    error = capsys.readouterr().err
+    assert "no reference pose topic /vicon/pose" in error and "/ground_truth (nav_msgs/msg/Odometry)" in error
+
+
+@pytest.mark.parametrize("kind", ["scenario", "flat_toml", "params_yaml"])
+def test_config_files_and_set_reach_the_filter(recorded, tmp_path, kind):
+    _, bag, _ = recorded
+    files = {
+        "scenario": ("s.toml", "[filter]\nnum_particles = 150\nmotion_noise = [0.2, 0.2, 0.5]\n"),
+        "flat_toml": ("f.toml", "num_particles = 150\nmotion_noise = [0.2, 0.2, 0.5]\n"),
+        "params_yaml": (
+            "p.yaml",
+            "particle_filter:\n  ros__parameters:\n    num_particles: 150\n    motion_noise: [0.2, 0.2, 0.5]\n"
+            "    scan_theta_discretization: 500.0\n    angle_step: 11\n    scan_topic: /scan\n",
+        ),
+    }
+    name, text = files[kind]
+    (tmp_path / name).write_text(text)
+    out = tmp_path / "out"
+    arguments = ["replay", str(bag), "--map", "basement_loop", "--config", str(tmp_path / name), "--out", str(out)]
+    assert main([*arguments, "--set", "sigma_hit=2.5", "--set", "resampler=stratified", "--quiet"]) == EXIT_OK
+    settings = tomllib.loads((out / "scenario.resolved.toml").read_text())["filter"]
+    assert (settings["num_particles"], settings["motion_noise"]) == (150, [0.2, 0.2, 0.5])
+    assert (settings["sigma_hit"], settings["resampler"]) == (2.5, "stratified")
+    assert settings["scan_theta_discretization"] == 500
+
+
+def test_a_bad_setting_in_a_config_file_names_the_file_and_the_setting(recorded, tmp_path, capsys):
+    _, bag, _ = recorded
+    (tmp_path / "bad.toml").write_text("num_partcles = 150\n")
+    assert main(["replay", str(bag), "--map", "basement_loop", "--config", str(tmp_path / "bad.toml")]) == EXIT_USAGE
+    assert "bad.toml: unknown filter setting(s) ['num_partcles']" in capsys.readouterr().err
+    assert main(["replay", str(bag), "--map", "basement_loop", "--set", "num_particles=many"]) == EXIT_USAGE
+    assert "--set: num_particles: expected an integer, got 'many'" in capsys.readouterr().err
+
+
+def test_the_initial_option_places_the_first_cloud(recorded):
+    scenario, bag, record = recorded
+    grid = load_map(scenario.map_path)
+    start = record.timeseries["true_x"][0], record.timeseries["true_y"][0]
+    moved = replay_bag(bag, grid, scenario.filter, options=ReplayOptions(initial=(start[0] + 1.0, start[1], 0.0)))
+    assert moved.timeseries["est_x"][0] == pytest.approx(start[0] + 1.0, abs=0.1)
+    assert any("ignored /initialpose before the first scan" in w["message"] for w in moved.warnings)
+    spread = replay_bag(bag, grid, scenario.filter, options=ReplayOptions(initial="global"))
+    assert spread.timeseries["error_xy_m"][0] > 1.0  # 100 particles over the whole loop, none where the car is
+
+
+def _write_bag(path, scans, odometry, initial_poses=()):
+    """A small bag of ``(stamp_s, ranges, angle_increment)`` scans, ``(stamp_s, twist)`` odometry and
+    ``(stamp_s, quaternion)`` initial poses, through the recorder's own message builder."""
+    from rosbags.rosbag2 import Writer
+
+    from experiments.bags import _Messages, _typestore
+    from racesim.messages import LaserScan
+
+    store = _typestore()
+    build = _Messages(store)
+    with Writer(path, version=8) as writer:
+        connections = {
+            key: writer.add_connection(topic, kind, typestore=store) for key, (topic, kind) in TOPICS.items()
+        }
+
+        def write(key, stamp, message):
+            writer.write(connections[key], round(stamp * 1e9), store.serialize_cdr(message, TOPICS[key][1]))
+
+        for stamp, quaternion in initial_poses:
+            pose = build.pose_with_covariance([0.0, 0.0, 0.0], np.diag([0.01, 0.01, 0.01]))
+            pose.pose.orientation.z, pose.pose.orientation.w = quaternion
+            write(
+                "initialpose",
+                stamp,
+                store.types["geometry_msgs/msg/PoseWithCovarianceStamped"](
+                    header=build.header(stamp, "map"), pose=pose
+                ),
+            )
+        for stamp, twist in odometry:
+            write("odom", stamp, build.odometry(stamp, "odom", "base_link", [0.0, 0.0, 0.0], twist=twist))
+        for stamp, ranges, increment in scans:
+            message = LaserScan(stamp, -1.0, increment, 0.0, 0.05, 10.0, np.asarray(ranges, dtype=np.float32))
+            write("scan", stamp, build.scan(message, message.ranges))
+
+
+def test_bad_messages_in_a_bag_are_dropped_with_warnings(tmp_path):
+    occupied = np.ones((80, 80), dtype=bool)
+    occupied[1:-1, 1:-1] = False
+    grid = OccupancyGrid(occupied, np.ones_like(occupied), 0.05, [-2.0, -2.0, 0.0], name="box")
+    good = np.full(41, 2.0)
+    scans = [(0.1, good, 0.05), (0.2, np.zeros(0), 0.05), (0.3, good, float("nan")), (0.4, good, 0.05)]
+    odometry = [(0.0, (0.0, 0.0, 0.0)), (0.05, (0.0, 0.0, 0.0)), (1.5, (0.0, 0.0, 0.0))]
+    _write_bag(tmp_path / "bad", scans, odometry, initial_poses=[(0.0, (float("nan"), 1.0)), (0.01, (0.0, 1.0))])
+    record = replay_bag(tmp_path / "bad", grid, FilterConfig())
+    assert len(record.timeseries["t"]) == 2  # the two good scans
+    messages = [w["message"] for w in record.warnings]
+    assert any("ignored /initialpose: quaternion has a non-finite component" in m for m in messages)
+    assert any("0 range(s); at least 2 are needed" in m for m in messages)
+    assert any("scan angles are not finite" in m for m in messages)
+    assert any(m.startswith("gap of 1.100000 s in odometry") for m in messages)  # since the last scan's stamp
+    patient = replay_bag(tmp_path / "bad", grid, FilterConfig(), options=ReplayOptions(max_odometry_dt=2.0))
+    assert not any(w["message"].startswith("gap of") for w in patient.warnings)

@@ -1,0 +1,124 @@
+"""Filter settings from a file, for a replay: a scenario's ``[filter]``, a flat TOML table, or the node's params YAML.
+
+- A TOML file with a ``[filter]`` table (a scenario file) gives that table; a TOML file without one is read as a
+  flat table of filter settings.
+- A YAML file is a ROS 2 params file (``particle_filter: ros__parameters: ...``, or under ``/**``, or another
+  node's name): its filter settings are taken, and of the node's own parameters those a replay also has
+  (``scan_topic``, ``odom_topic``, ``max_odometry_dt``). Nested tables are flattened with dots, as ROS does. The
+  other keys (frames, TF, the lab's keys this project does not use) are listed in a note, since the node, not the
+  replay, is where they matter.
+
+An integer-valued float where a setting is an integer (the lab's ``scan_theta_discretization: 500.0``) is taken
+as the integer. Every other check is the filter config's own: a bad value is an error naming the file and the
+setting.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from experiments.tables import ScenarioError, read_toml
+from localization.config import FilterConfig
+
+REPLAY_NODE_KEYS = ("scan_topic", "odom_topic", "max_odometry_dt")
+"""Node parameters a replay has too: the topics it reads and the longest odometry gap it integrates."""
+
+
+@dataclass(frozen=True)
+class FilterSettingsFile:
+    """What a settings file says.
+
+    Attributes
+    ----------
+    filter : dict
+        Filter settings by their flat names (:meth:`FilterConfig.from_mapping`), values as the file gives them.
+    node : dict
+        Of :data:`REPLAY_NODE_KEYS`, those the file sets.
+    notes : list of str
+        Lines for the user: keys read but not used by a replay.
+    """
+
+    filter: dict = field(default_factory=dict)
+    node: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+def read_filter_settings(path: str | Path) -> FilterSettingsFile:
+    """Read a settings file (see the module docstring).
+
+    Raises
+    ------
+    ScenarioError
+        For a missing or unreadable file, a file that holds no settings table, or a setting with a bad value,
+        naming the file and the key.
+    """
+    path = Path(path)
+    if path.suffix in (".yaml", ".yml"):
+        return _from_params_yaml(path)
+    table = read_toml(path)
+    section = table.get("filter", table)
+    if not isinstance(section, dict):
+        raise ScenarioError(f"{path}: filter: expected a table of filter settings, got {section!r}")
+    return FilterSettingsFile(filter=_checked(path, section))
+
+
+def _from_params_yaml(path: Path) -> FilterSettingsFile:
+    try:
+        document = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file") from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
+    sections = (
+        {
+            node: body["ros__parameters"]
+            for node, body in (document or {}).items()
+            if isinstance(body, dict) and isinstance(body.get("ros__parameters"), dict)
+        }
+        if isinstance(document, dict)
+        else {}
+    )
+    if not sections:
+        raise ScenarioError(f"{path}: expected a ROS 2 params file (<node name>: ros__parameters: ...)")
+    values: dict[str, Any] = {}
+    for parameters in sections.values():
+        values.update(_flattened(parameters))
+    known = FilterConfig.setting_fields()
+    filter_values = {name: value for name, value in values.items() if name in known}
+    node = {name: values[name] for name in REPLAY_NODE_KEYS if name in values}
+    unused = sorted(set(values) - set(filter_values) - set(node))
+    notes = [f"{path}: not used by a replay: {unused}"] if unused else []
+    return FilterSettingsFile(filter=_checked(path, filter_values), node=node, notes=notes)
+
+
+def _flattened(table: dict, prefix: str = "") -> dict[str, Any]:
+    """``{"initial_pose": {"x": 1}}`` as ``{"initial_pose.x": 1}``."""
+    flat: dict[str, Any] = {}
+    for key, value in table.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flattened(value, f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _checked(path: Path, values: dict) -> dict:
+    """The values with integer-valued floats for integer settings made integers, checked by FilterConfig."""
+    fields = FilterConfig.setting_fields()
+    converted = {}
+    for name, value in values.items():
+        default = fields[name].default if name in fields else None
+        integral = isinstance(default, int) and not isinstance(default, bool)
+        if integral and isinstance(value, float) and value.is_integer():
+            value = int(value)
+        converted[name] = value
+    try:
+        FilterConfig.from_mapping(converted, source=str(path))
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    return converted
