@@ -100,6 +100,25 @@ def longest_run_above(t, values, threshold):
     return float(longest)
 
 
+def time_above_pct(t, values, threshold):
+    """Percentage of the time from the first to the last sample that ``values`` is above ``threshold``.
+
+    Each sample holds until the next one, so the interval after a sample above the threshold counts as above.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2 or t[-1] <= t[0]:
+        return 100.0 * float(np.mean(np.asarray(values, dtype=float) > threshold))
+    above = np.asarray(values, dtype=float)[:-1] > threshold
+    return float(100.0 * np.sum(np.diff(t)[above]) / (t[-1] - t[0]))
+
+
+def path_length(x, y):
+    """Length of the polyline through the finite ``(x, y)`` points, m."""
+    points = np.column_stack([np.asarray(x, dtype=float), np.asarray(y, dtype=float)])
+    points = points[np.all(np.isfinite(points), axis=1)]
+    return float(np.sum(np.hypot(*np.diff(points, axis=0).T))) if len(points) > 1 else 0.0
+
+
 def reconvergence_time(t, error_xy, start, threshold=RECONVERGED_ERROR_M, hold=RECONVERGED_HOLD_S):
     """Seconds from ``start`` until the error is below ``threshold`` and stays there ``hold`` s (or to the end).
 
@@ -142,6 +161,7 @@ def episode_metrics(timeseries, disturbances, collisions, sim_s, wall_s):
     metrics = _error_metrics(t, error, heading, disturbances)
     metrics.update(
         {
+            "true_path_m": path_length(timeseries["true_x"], timeseries["true_y"]),
             "mean_convergence_pct": float(convergence.mean()),
             "convergence_rate_pct_per_s": convergence_rate(t, convergence),
             "convergence_dips": len(convergence_dips(t, convergence)),
@@ -159,7 +179,7 @@ def episode_metrics(timeseries, disturbances, collisions, sim_s, wall_s):
 def _error_metrics(t, error, heading, disturbances):
     """The metrics against the ground truth, over the scans that have one (all None when none has: a bag)."""
     known = np.isfinite(error)
-    names = ("rmse_xy_m", "rmse_theta_deg", "p95_xy_m", "max_xy_m", "final_xy_m", "reconvergence_s", "lost")
+    names = ("rmse_xy_m", "rmse_theta_deg", "p95_xy_m", "max_xy_m", "final_xy_m", "reconvergence_s", "lost", "lost_pct")
     if not known.any():
         return {**dict.fromkeys(names), "longest_lost_s": None}
     t, error, heading = t[known], error[known], heading[known]
@@ -176,4 +196,5 @@ def _error_metrics(t, error, heading, disturbances):
         ],
         "lost": bool(lost_for > LOST_DURATION_S),
         "longest_lost_s": lost_for,
+        "lost_pct": time_above_pct(t, error, LOST_ERROR_M),
     }

@@ -12,8 +12,10 @@ from experiments.metrics import (
     convergence_rate,
     episode_metrics,
     longest_run_above,
+    path_length,
     reconvergence_time,
     rmse,
+    time_above_pct,
 )
 
 
@@ -62,6 +64,8 @@ def test_episode_metrics_by_hand():
         "error_xy_m": np.array([0.1, 0.1, 0.7, 0.7, 0.1]),
         "error_theta_deg": np.array([1.0, 1.0, 1.0, 1.0, 1.0]),
         "convergence_pct": np.array([100.0, 100.0, 20.0, 100.0, 100.0]),
+        "true_x": np.array([0.0, 3.0, 3.0, 3.0, 3.0]),
+        "true_y": np.array([0.0, 4.0, 4.0, 5.0, 5.0]),
     }
     disturbances = [{"kind": "kidnap", "start_s": 1.5, "end_s": 1.5}]
     metrics = episode_metrics(series, disturbances, collisions=[{}], sim_s=5.0, wall_s=0.5)
@@ -74,9 +78,23 @@ def test_episode_metrics_by_hand():
     assert metrics["convergence_rate_pct_per_s"] == pytest.approx(80.0)
     assert metrics["lost"] is True  # above 0.5 m from 2 s to 4 s: 2 s > 1 s
     assert metrics["longest_lost_s"] == pytest.approx(2.0)
+    assert metrics["lost_pct"] == pytest.approx(50.0)  # 2 of the 4 s between the first and last scan
+    assert metrics["true_path_m"] == pytest.approx(6.0)
     # Back under 0.2 m at 4 s, and it stays there to the end of the run (shorter than the 1 s hold).
     assert metrics["reconvergence_s"] == [{"kind": "kidnap", "start_s": 1.5, "seconds": pytest.approx(2.5)}]
     assert metrics["collisions"] == 1
     assert metrics["realtime_factor"] == pytest.approx(10.0)
     with pytest.raises(ValueError, match="no scans"):
         episode_metrics({k: v[:0] for k, v in series.items()}, [], [], 1.0, 1.0)
+
+
+def test_time_above_counts_each_samples_interval():
+    t = [0.0, 1.0, 2.0, 4.0, 5.0]
+    error = [0.1, 0.7, 0.2, 0.9, 0.0]  # above from 1 to 2 s and from 4 to 5 s: 2 of 5 s
+    assert time_above_pct(t, error, 0.5) == pytest.approx(40.0)
+    assert time_above_pct(t, [1.0] * 5, 0.5) == 100.0 and time_above_pct(t, [0.0] * 5, 0.5) == 0.0
+
+
+def test_path_length_skips_points_without_a_reference():
+    assert path_length([0.0, 3.0, np.nan, 3.0], [0.0, 4.0, np.nan, 5.0]) == pytest.approx(6.0)
+    assert path_length([1.0], [1.0]) == 0.0
