@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from experiments.tables import ScenarioError, read_toml
+from experiments.tables import ScenarioError, flatten, read_toml
 from localization.config import FilterConfig
 
 REPLAY_NODE_KEYS = ("scan_topic", "odom_topic", "max_odometry_dt")
@@ -86,25 +86,13 @@ def _from_params_yaml(path: Path) -> FilterSettingsFile:
         raise ScenarioError(f"{path}: expected a ROS 2 params file (<node name>: ros__parameters: ...)")
     values: dict[str, Any] = {}
     for parameters in sections.values():
-        values.update(_flattened(parameters))
+        values.update(flatten(parameters))
     known = FilterConfig.setting_fields()
     filter_values = {name: value for name, value in values.items() if name in known}
     node = {name: values[name] for name in REPLAY_NODE_KEYS if name in values}
     unused = sorted(set(values) - set(filter_values) - set(node))
     notes = [f"{path}: not used by a replay: {unused}"] if unused else []
     return FilterSettingsFile(filter=_checked(path, filter_values), node=node, notes=notes)
-
-
-def _flattened(table: dict, prefix: str = "") -> dict[str, Any]:
-    """``{"initial_pose": {"x": 1}}`` as ``{"initial_pose.x": 1}``."""
-    flat: dict[str, Any] = {}
-    for key, value in table.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            flat.update(_flattened(value, f"{name}."))
-        else:
-            flat[name] = value
-    return flat
 
 
 def _checked(path: Path, values: dict) -> dict:

@@ -43,7 +43,7 @@ from pathlib import Path
 from experiments.results import METRICS_FILE, dumps_json, write_atomically, write_run
 from experiments.runner import run_episode
 from experiments.scenario import scenario_from_table
-from experiments.tables import ScenarioError, TableReader, read_toml
+from experiments.tables import ScenarioError, TableReader, flatten, read_toml
 
 FAILED_FILE = "failed.json"
 SWEEP_FILE = "sweep.json"
@@ -96,18 +96,6 @@ def apply_dotted(table, key, value, source):
     return table
 
 
-def _flatten(table, prefix=""):
-    """Nested dicts to ``{dotted key: leaf}``."""
-    flat = {}
-    for key, value in table.items():
-        dotted = f"{prefix}{key}"
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{dotted}."))
-        else:
-            flat[dotted] = value
-    return flat
-
-
 def _base_table_with_defaults(base_path, table):
     """The base scenario's table with list defaults filled in, so that a grid key can index them."""
     scenario = scenario_from_table(table, str(base_path), base_path.parent, base_path.stem)
@@ -129,8 +117,8 @@ def load_sweep(path):
         seeds = reader.integers("seeds", minimum=0)
     else:
         seeds = list(range(reader.integer("seeds", 1, minimum=1)))
-    fixed = _flatten(reader.section("set").table)
-    grid = _flatten(reader.section("grid").table)
+    fixed = flatten(reader.section("set").table)
+    grid = flatten(reader.section("grid").table)
     reader.finish()
     for key, values in grid.items():
         if not (isinstance(values, list) and values):

@@ -42,6 +42,18 @@ def read_toml(path):
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
 
 
+def flatten(table, prefix=""):
+    """Nested dicts as one dict of dotted keys to leaves: ``{"a": {"b": 1}}`` -> ``{"a.b": 1}``."""
+    flat = {}
+    for key, value in table.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten(value, f"{dotted}."))
+        else:
+            flat[dotted] = value
+    return flat
+
+
 def is_number(value):
     """A finite int or float that is not a bool."""
     return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
