@@ -5,8 +5,8 @@
 - A YAML file is a ROS 2 params file (``particle_filter: ros__parameters: ...``, or under ``/**``, or another
   node's name): its filter settings are taken, and of the node's own parameters those a replay also has
   (``scan_topic``, ``odom_topic``, ``max_odometry_dt``). Nested tables are flattened with dots, as ROS does. The
-  other keys (frames, TF, the lab's keys this project does not use) are listed in a note, since the node, not the
-  replay, is where they matter.
+  node's other parameters (frames, TF) and the lab's names this project does not use are listed in a note, since
+  the node, not the replay, is where they matter; any other key is an error, as it is for the node.
 
 An integer-valued float where a setting is an integer (the lab's ``scan_theta_discretization: 500.0``) is taken
 as the integer. Every other check is the filter config's own: a bad value is an error naming the file and the
@@ -23,6 +23,7 @@ import yaml
 
 from experiments.tables import ScenarioError, flatten, read_toml
 from localization.config import FilterConfig
+from localization.node_parameters import LAB_PARAMETERS, NODE_PARAMETERS
 
 REPLAY_NODE_KEYS = ("scan_topic", "odom_topic", "max_odometry_dt")
 """Node parameters a replay has too: the topics it reads and the longest odometry gap it integrates."""
@@ -91,6 +92,12 @@ def _from_params_yaml(path: Path) -> FilterSettingsFile:
     filter_values = {name: value for name, value in values.items() if name in known}
     node = {name: values[name] for name in REPLAY_NODE_KEYS if name in values}
     unused = sorted(set(values) - set(filter_values) - set(node))
+    unknown = [name for name in unused if name not in NODE_PARAMETERS and name not in LAB_PARAMETERS]
+    if unknown:
+        raise ScenarioError(
+            f"{path}: unknown parameter(s) {unknown}: neither filter settings, nor the node's parameters, nor the "
+            "lab's"
+        )
     notes = [f"{path}: not used by a replay: {unused}"] if unused else []
     return FilterSettingsFile(filter=_checked(path, filter_values), node=node, notes=notes)
 

@@ -1,7 +1,7 @@
 """The bridge's ROS parameters: declared with defaults and descriptions, read once into frozen settings.
 
 ``scenario`` (required) and ``map`` are read first, so that ``seed`` can default to the loaded scenario's own seed.
-Types follow the defaults, as in the particle_filter node: write ``rate:=2.0``, not ``rate:=2``. An unknown name, a
+Types follow the defaults, as in the particle_filter node (``rate:=2`` is taken as 2.0). An unknown name, a
 value of the wrong type, a negative ``rate``, an empty frame id or a scenario that cannot be loaded is a
 :class:`~localization.ros.parameters.ParameterError` that names the parameter.
 """

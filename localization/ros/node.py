@@ -101,7 +101,8 @@ class ParticleFilterNode(ParameterizedNode):
     Raises
     ------
     ParameterError
-        For an unknown parameter, an ill-typed or out-of-range value, or a ``map_yaml`` that cannot be loaded.
+        For an unknown parameter, an ill-typed or out-of-range value, a ``map_yaml`` that cannot be loaded, or a
+        params file in ``cli_args`` that cannot be read or is not valid YAML.
 
     Attributes
     ----------

@@ -6,8 +6,13 @@ followed by the node's own parameters in :data:`NODE_PARAMETERS`. Types follow t
 double, string, or a double array for the tuple settings. Parameters are read-only: they are read once, when the
 node starts, so ``ros2 param set`` refuses to change them instead of changing nothing.
 
-A value of the wrong type (``lidar_offset_x: 0`` where a double is declared), an unknown parameter name (a typo
-in a params file) or a value the filter rejects is a :class:`ParameterError` that names the parameter.
+A number is converted where nothing is lost, so that the lab's files load unchanged: an integer-valued double
+for an integer (its ``scan_theta_discretization: 500.0``), an integer for a double (``lidar_offset_x: 0``) and
+integers for a double array. Any other value of the wrong type (``500.5`` for an integer, a string for a
+number), an unknown parameter name (a typo in a params file) or a value the filter rejects is a
+:class:`ParameterError` that names the parameter. A name of the lab's that the node does not use
+(:data:`LAB_PARAMETERS`) is not an error: the node says in one info line that it ignores it, and what it has
+instead.
 """
 
 from __future__ import annotations
@@ -24,55 +29,10 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.parameter import Parameter
 
 from localization.config import FilterConfig
+from localization.node_parameters import LAB_PARAMETERS, NODE_PARAMETERS, TF_MODES
 
 if TYPE_CHECKING:
     from rclpy.node import Node
-
-TF_MODES = ("particle_filter_frame", "odom", "none")
-
-NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
-    "particle_filter_frame": (
-        "base_link_pf",
-        "frame of the estimate: child frame of /pf/pose/odom and, with publish_tf particle_filter_frame, of the "
-        "map -> particle_filter_frame transform",
-    ),
-    "map_frame": ("map", "frame of the map and of every output"),
-    "odom_frame": ("odom", "odometry frame: the child of map_frame on /tf when publish_tf is odom"),
-    "scan_topic": ("/scan", "sensor_msgs/LaserScan input (sensor-data QoS)"),
-    "odom_topic": (
-        "/odom",
-        "nav_msgs/Odometry input: its twist drives the motion model; its pose is odom -> base for publish_tf odom",
-    ),
-    "map_topic": ("/map", "nav_msgs/OccupancyGrid input (transient local), used when map_yaml is empty"),
-    "map_yaml": (
-        "",
-        "map_server YAML loaded at start-up: a path, or a map name looked up in the package's maps, then on "
-        "RACELAB_MAP_PATH and RACESIM_MAP_PATH; empty: wait for map_topic",
-    ),
-    "unknown_is_occupied": (True, "unknown map cells block rays (the Stata map borders hallways with unknown cells)"),
-    "publish_tf": (
-        "particle_filter_frame",
-        "what to broadcast on /tf: particle_filter_frame (map -> particle_filter_frame, the lab's), odom "
-        "(map -> odom_frame, the nav2 convention, so that it composes with the odometry's odom -> base) or none",
-    ),
-    "transform_tolerance": (0.1, "with publish_tf odom: map -> odom is stamped this long after the scan, s"),
-    "particle_decimation": (1, "publish every k-th particle on /pf/particles; 0 publishes none"),
-    "set_initial_pose": (False, "initialise at initial_pose.x, .y, .yaw once the map is in"),
-    "initial_pose.x": (0.0, "initial x in map_frame, m (with set_initial_pose)"),
-    "initial_pose.y": (0.0, "initial y in map_frame, m (with set_initial_pose)"),
-    "initial_pose.yaw": (0.0, "initial heading in map_frame, rad (with set_initial_pose)"),
-    "global_localization": (
-        False,
-        "without an initial pose: spread the particles over the map's free space once the map is in (true) or "
-        "ignore scans until /initialpose arrives (false)",
-    ),
-    "max_odometry_dt": (0.5, "longest interval one odometry message's twist is integrated over, s"),
-    "num_threads": (
-        1,
-        "threads of the filter's parallel numba kernels in the scan and odometry callbacks; 0 keeps numba's "
-        "default (NUMBA_NUM_THREADS, else every core), which stalls when other processes keep the cores busy",
-    ),
-}
 
 
 class ParameterError(ValueError):
@@ -142,10 +102,10 @@ def expected_type(default: Any) -> str:
     if isinstance(default, int):
         return "an integer"
     if isinstance(default, float):
-        return "a double (write 1.0, not 1)"
+        return "a number"
     if isinstance(default, str):
         return "a string"
-    return f"a list of {len(default)} doubles (write [0.1, 0.0], not [0.1, 0])"
+    return f"a list of {len(default)} numbers"
 
 
 def start_up_values(node: Node) -> dict[str, Parameter[Any]]:
@@ -157,26 +117,62 @@ def start_up_values(node: Node) -> dict[str, Parameter[Any]]:
     return node._parameter_overrides
 
 
+def _lossless_conversion(default: Any, value: Any) -> Any:
+    """``value`` as the type of ``default`` where nothing is lost, else None.
+
+    An integer-valued double becomes an integer (500.0 for 500), an integer a double (0 for 0.0), a list of
+    integers a list of doubles. Booleans are never numbers here.
+    """
+    if isinstance(default, bool) or isinstance(value, bool):
+        return None
+    if isinstance(default, int) and isinstance(value, float) and value.is_integer() and abs(value) < 2**63:
+        return int(value)
+    if isinstance(default, float) and isinstance(value, int):
+        return float(value)
+    integers = isinstance(value, (list, tuple)) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+    if isinstance(default, tuple) and value and integers:
+        return [float(v) for v in value]
+    return None
+
+
 def declare_read_only(node: Node, name: str, default: Any, description: str) -> Any:
     """Declare one read-only parameter with its description and return its value.
+
+    A start-up value of another numeric type than ``default`` is converted where nothing is lost (500.0 for an
+    integer, 0 for a double, integers for a double array), and declared in place of the start-up value.
 
     Raises
     ------
     ParameterError
-        If the start-up value has another type than ``default``, naming the parameter and the expected type.
+        If the start-up value has another type than ``default`` and cannot be converted, naming the parameter and
+        the expected type.
     """
     descriptor = ParameterDescriptor(description=description, read_only=True)
+    given = start_up_values(node).get(name)
+    converted = None if given is None else _lossless_conversion(default, given.value)
     try:
+        if converted is not None:
+            return node.declare_parameter(name, converted, descriptor, ignore_override=True).value
         return node.declare_parameter(name, _ros_value(default), descriptor).value
     except InvalidParameterTypeException:
         given = start_up_values(node)[name].value
         raise ParameterError(f"parameter {name!r}: expected {expected_type(default)}, got {given!r}") from None
 
 
-def reject_unknown_parameters(node: Node, known: Iterable[str]) -> None:
-    """Raise ParameterError naming every start-up value that is not a declared parameter (a typo in a file)."""
+def ignore_lab_parameters(node: Node) -> None:
+    """Log one info line for each start-up value of :data:`LAB_PARAMETERS` that ``node`` does not declare."""
+    for name in sorted(n for n in start_up_values(node) if n in LAB_PARAMETERS and not node.has_parameter(n)):
+        node.get_logger().info(f"ignoring the RSS lab's parameter {name!r}: {LAB_PARAMETERS[name]}")
+
+
+def reject_unknown_parameters(node: Node, known: Iterable[str], ignored: Iterable[str] = ()) -> None:
+    """Raise ParameterError naming every start-up value that is neither a declared parameter nor one of
+    ``ignored`` (a typo in a file)."""
+    skip = set(ignored)
     unknown = sorted(
-        n for n in start_up_values(node) if not node.has_parameter(n) and not n.startswith("qos_overrides.")
+        n
+        for n in start_up_values(node)
+        if not node.has_parameter(n) and n not in skip and not n.startswith("qos_overrides.")
     )
     if unknown:
         raise ParameterError(
@@ -199,10 +195,12 @@ def declare_and_read(node: Node) -> NodeSettings:
     ------
     ParameterError
         For an unknown parameter name, a value of the wrong type or a value out of range, naming the parameter.
+        A name of :data:`LAB_PARAMETERS` the node does not declare is logged and ignored instead.
     """
     table = parameter_table()
     values = {name: declare_read_only(node, name, default, text) for name, (default, text) in table.items()}
-    reject_unknown_parameters(node, table)
+    ignore_lab_parameters(node)
+    reject_unknown_parameters(node, table, ignored=LAB_PARAMETERS)
     return _settings(values)
 
 
@@ -271,7 +269,8 @@ def parameter_overrides(values: Mapping[str, Any]) -> list[Parameter[Any]]:
     Parameters
     ----------
     values : mapping of str to value
-        Parameter names (those of :func:`parameter_table`, or ``use_sim_time``) to values.
+        Parameter names (those of :func:`parameter_table`, or ``use_sim_time``) to values; names of
+        :data:`LAB_PARAMETERS` the node does not declare are passed on as they are.
 
     Returns
     -------
@@ -289,7 +288,10 @@ def parameter_overrides(values: Mapping[str, Any]) -> list[Parameter[Any]]:
             overrides.append(Parameter(name, value=bool(value)))
             continue
         if name not in table:
-            raise ParameterError(f"unknown parameter {name!r}; the node's parameters are {sorted(table)}")
+            if name not in LAB_PARAMETERS:
+                raise ParameterError(f"unknown parameter {name!r}; the node's parameters are {sorted(table)}")
+            overrides.append(Parameter(name, value=value))  # logged and ignored, as from a params file
+            continue
         default = table[name][0]
         if isinstance(default, tuple):
             value = [float(v) for v in value]

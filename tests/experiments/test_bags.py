@@ -221,3 +221,15 @@ def test_bad_messages_in_a_bag_are_dropped_with_warnings(tmp_path):
     assert any(m.startswith("gap of 1.100000 s in odometry") for m in messages)  # since the last scan's stamp
     patient = replay_bag(tmp_path / "bad", grid, FilterConfig(), options=ReplayOptions(max_odometry_dt=2.0))
     assert not any(w["message"].startswith("gap of") for w in patient.warnings)
+
+
+def test_an_unknown_key_in_a_params_file_is_an_error_and_a_lab_key_is_a_note(recorded, tmp_path, capsys):
+    _, bag, _ = recorded
+    (tmp_path / "lab.yaml").write_text("/**:\n  ros__parameters:\n    angle_step: 11\n    map_frame: map\n")
+    (tmp_path / "typo.yaml").write_text("particle_filter:\n  ros__parameters:\n    num_partcles: 150\n")
+    out = tmp_path / "out"
+    arguments = ["replay", str(bag), "--map", "basement_loop", "--out", str(out), "--config"]
+    assert main([*arguments, str(tmp_path / "lab.yaml")]) == EXIT_OK
+    assert "lab.yaml: not used by a replay: ['angle_step', 'map_frame']" in capsys.readouterr().err
+    assert main([*arguments, str(tmp_path / "typo.yaml")]) == EXIT_USAGE
+    assert "typo.yaml: unknown parameter(s) ['num_partcles']" in capsys.readouterr().err

@@ -336,9 +336,9 @@ def test_the_bridge_refuses_missing_ill_typed_and_out_of_range_parameters(ros_co
         SimulatorBridge(context=ros_context)
     with pytest.raises(ParameterError, match=r"'scenario': .*no such file"):
         SimulatorBridge(parameters={"scenario": tmp_path / "missing.toml"}, context=ros_context)
-    with pytest.raises(ParameterError, match=r"'rate': expected a double \(write 1.0, not 1\), got 2"):
+    with pytest.raises(ParameterError, match=r"'rate': expected a number, got '2'"):
         SimulatorBridge(
-            parameters={"scenario": default}, parameter_overrides=[Parameter("rate", value=2)], context=ros_context
+            parameters={"scenario": default}, parameter_overrides=[Parameter("rate", value="2")], context=ros_context
         )
     with pytest.raises(ParameterError, match=r"'rate': expected 0\.0"):
         SimulatorBridge(parameters={"scenario": default, "rate": -1}, context=ros_context)

@@ -117,9 +117,9 @@ def test_parameters_are_read_once_so_setting_one_later_is_refused(node):
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ([Parameter("lidar_offset_x", value=1)], "parameter 'lidar_offset_x': expected a double (write 1.0, not 1)"),
+        ([Parameter("lidar_offset_x", value="0.2")], "parameter 'lidar_offset_x': expected a number, got '0.2'"),
         ([Parameter("num_particles", value=2.5)], "parameter 'num_particles': expected an integer, got 2.5"),
-        ([Parameter("motion_noise", value=[0, 0, 0])], "parameter 'motion_noise': expected a list of 3 doubles"),
+        ([Parameter("motion_noise", value=[True] * 3)], "parameter 'motion_noise': expected a list of 3 numbers"),
         ([Parameter("num_particles", value=0)], "parameter: num_particles: expected a value >= 1 particles, got 0"),
         ([Parameter("motion_noise", value=[0.1, 0.1])], "parameter: motion_noise: expected 3 numbers"),
         ([Parameter("range_method", value="raymarch")], "parameter: range_method: expected one of"),

@@ -62,3 +62,26 @@ def test_a_bad_parameter_stops_the_process_with_an_error_naming_it(params_file):
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 1
     assert "num_particles: expected a value >= 1 particles, got 0" in output
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (  # odom_topic indented one space less than angle_step
+            "particle_filter:\n  ros__parameters:\n    angle_step: 11\n   odom_topic: /vesc/odom\n",
+            "params file {path}: not valid YAML at line 4, column 4",
+        ),
+        (
+            "particle_filter:\n  ros__parameters:\n    angle_step: 11\n    num_particels: 100\n",
+            "unknown parameter(s) ['num_particels']",
+        ),
+    ],
+    ids=["yaml-syntax", "unknown-name"],
+)
+def test_a_params_file_the_node_refuses_stops_the_process_with_an_error_naming_it(tmp_path, text, message):
+    path = tmp_path / "lab_params.yaml"
+    path.write_text(text)
+    process = start_node(path)
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode == 1, output
+    assert message.format(path=path) in output and "Traceback" not in output, output
