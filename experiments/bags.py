@@ -212,6 +212,26 @@ class ReplaySource:
 
         return tomli_w.dumps(self.table)
 
+    @classmethod
+    def of(cls, bag, map_path, config, seed, options):
+        """The source of a replay of ``bag`` with these settings; its table is the run's resolved settings."""
+        bag = Path(bag)
+        table = {
+            "bag": str(bag.resolve()),
+            "map": str(map_path),
+            "seed": seed,
+            "topics": {
+                "scan": options.scan_topic,
+                "odom": options.odom_topic,
+                "reference": options.reference_topic or "",
+            },
+            "initial": list(options.initial) if isinstance(options.initial, tuple) else options.initial,
+            "initial_std": list(options.initial_std),
+            "max_odometry_dt": options.max_odometry_dt,
+            "filter": {k: list(v) if isinstance(v, tuple) else v for k, v in config.flat().items()},
+        }
+        return cls(name=f"replay_{bag.stem}", source=str(bag), map_path=Path(map_path), table=table)
+
 
 def _topics(reader):
     return {topic: info.msgtype for topic, info in reader.topics.items()}

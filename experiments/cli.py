@@ -192,19 +192,8 @@ def command_replay(args):
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    bag = Path(args.bag)
-    table = {
-        "bag": str(bag.resolve()),
-        "map": str(map_path),
-        "seed": args.seed,
-        "topics": {"scan": options.scan_topic, "odom": options.odom_topic, "reference": options.reference_topic or ""},
-        "initial": list(options.initial) if isinstance(options.initial, tuple) else options.initial,
-        "initial_std": list(options.initial_std),
-        "max_odometry_dt": options.max_odometry_dt,
-        "filter": {k: list(v) if isinstance(v, tuple) else v for k, v in config.flat().items()},
-    }
-    source = ReplaySource(name=f"replay_{bag.stem}", source=str(bag), map_path=map_path, table=table)
-    record = replay_bag(bag, load_map(map_path), config, seed=args.seed, options=options, source=source)
+    source = ReplaySource.of(args.bag, map_path, config, args.seed, options)
+    record = replay_bag(args.bag, load_map(map_path), config, seed=args.seed, options=options, source=source)
     out = Path(args.out) if args.out else new_run_dir(args.results, source.name, git_state())
     write_run(record, record.metrics(), out)
     if args.figures:
@@ -264,6 +253,58 @@ def _numbers(text, count, option, expected):
     if len(values) != count or not all(map(math.isfinite, values)):
         raise argparse.ArgumentTypeError(f"{option}: expected {expected}, got {text!r}")
     return values
+
+
+def command_benchmark(args):
+    from experiments.real_benchmark import format_table, run_real_benchmark
+
+    out = Path(args.out) if args.out else Path(args.results) / "benchmark_real"
+    try:
+        rows = run_real_benchmark(args.folder, out, seed=args.seed, say=lambda line: _say(args, line))
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+    print(format_table(rows))
+    _say(args, f"results in {out}")
+    return EXIT_OK
+
+
+def command_import_carmen(args):
+    from experiments.carmen import CarmenFormatError, import_carmen
+
+    options = {}
+    if args.resolution is not None:
+        if not (math.isfinite(args.resolution) and args.resolution > 0):
+            raise UsageError(f"--resolution: expected a positive number of metres, got {args.resolution}")
+        options["resolution"] = args.resolution
+    if args.clear_no_return is not None:
+        if not (math.isfinite(args.clear_no_return) and args.clear_no_return >= 0):
+            raise UsageError(f"--clear-no-return: expected 0 or more metres, got {args.clear_no_return}")
+        options["clear_no_return_m"] = args.clear_no_return
+    started = time.perf_counter()
+    bars = {}
+    labels = {"read": (f"reading {Path(args.log).name}", "kB"), "write": (f"writing {Path(args.out) / 'bag'}", "msgs")}
+
+    def progress(stage, done, total):
+        if stage not in bars:
+            for bar in bars.values():
+                bar.close()  # one stage at a time
+            bars[stage] = _progress_bar(args, total, *labels[stage])
+        bars[stage].update(done - bars[stage].n)
+
+    try:
+        summary = import_carmen(args.log, args.out, progress=progress, **options)
+    except CarmenFormatError as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        for bar in bars.values():
+            bar.close()
+    for warning in summary.warnings:
+        _say(args, f"warning: {warning}")
+    for line in summary.lines():
+        _say(args, line)
+    _say(args, f"wall time of the command {time.perf_counter() - started:.1f} s")
+    print(args.out)
+    return EXIT_OK
 
 
 def command_bench(args):
@@ -358,6 +399,29 @@ def build_parser():
     replay.add_argument("--out", help="write the run's files straight into this folder")
     replay.add_argument("--figures", action="store_true", help="also draw the figures")
     replay.set_defaults(handler=command_replay)
+
+    benchmark = commands.add_parser(
+        "benchmark", parents=[common], help="score the filter's defaults on data: real robot logs"
+    )
+    benchmark.add_argument("kind", choices=["real"], help="real: import and replay every robot log in FOLDER")
+    benchmark.add_argument("folder", help="a folder of CARMEN logs (*.log, *.log.gz)")
+    benchmark.add_argument("--out", help="results folder (default: results/benchmark_real)")
+    benchmark.add_argument("--seed", type=int, default=0, help="seed of the filter's generator (default 0)")
+    benchmark.set_defaults(handler=command_benchmark)
+
+    carmen = commands.add_parser(
+        "import-carmen", parents=[common], help="make a replayable dataset (ROS 2 bag and map) of a CARMEN log"
+    )
+    carmen.add_argument("log", help="a CARMEN log, plain or gzip-compressed (e.g. intel-corrected.log.gz)")
+    carmen.add_argument("--out", required=True, help="folder to write bag/ and map.yaml, map.pgm into")
+    carmen.add_argument("--resolution", type=float, metavar="M", help="map cell size, m (default 0.05)")
+    carmen.add_argument(
+        "--clear-no-return",
+        type=float,
+        metavar="M",
+        help="let beams without a return clear free space up to M metres (default 0: they are left out)",
+    )
+    carmen.set_defaults(handler=command_import_carmen)
 
     bench = commands.add_parser("bench", parents=[common], help="closed-loop speed benchmark")
     bench.add_argument("--map", help="map for the benchmark scenario (default: its own, the Stata basement)")

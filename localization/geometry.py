@@ -159,6 +159,49 @@ def _integrate_twist_one(vx: float, vy: float, omega: float, dt: float) -> np.nd
     return np.array([(a * vx - b * vy) * dt, (b * vx + a * vy) * dt, phi])
 
 
+def twist_from_displacement(
+    dx: float | np.ndarray, dy: float | np.ndarray, dtheta: float | np.ndarray, dt: float | np.ndarray
+) -> np.ndarray:
+    """The constant body-frame twist whose arc over ``dt`` seconds is a displacement: inverts :func:`integrate_twist`.
+
+    ``omega = dtheta / dt`` and ``[vx, vy] = V(dtheta)^-1 [dx, dy] / dt`` with the SE(2) left Jacobian ``V`` of
+    :func:`integrate_twist`, ``V^-1 = [[a, b], [-b, a]] / (a^2 + b^2)`` for ``a = sin(phi)/phi``,
+    ``b = (1 - cos(phi))/phi`` (the same Taylor series below 1e-6 rad), so that
+    ``integrate_twist(*twist_from_displacement(dx, dy, dtheta, dt), dt)`` gives ``[dx, dy, dtheta]`` back to
+    rounding.
+
+    Parameters
+    ----------
+    dx, dy : float or ndarray
+        Displacement in the body frame of the starting pose, metres.
+    dtheta : float or ndarray
+        Heading change, radians, with ``|dtheta| < 2 pi`` (a whole turn has no unique arc).
+    dt : float or ndarray
+        Duration, seconds, positive.
+
+    Returns
+    -------
+    ndarray, shape (3,) or (..., 3)
+        ``[vx, vy, omega]``: m/s, m/s, rad/s.
+
+    Raises
+    ------
+    ValueError
+        If a ``dt`` is not positive and finite, or a ``|dtheta|`` is 2 pi or more.
+    """
+    dx, dy, phi, dt = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (dx, dy, dtheta, dt)))
+    if not np.all(np.isfinite(dt) & (dt > 0.0)):
+        raise ValueError(f"dt must be positive and finite seconds, got {dt[~(np.isfinite(dt) & (dt > 0.0))]}")
+    if not np.all(np.abs(phi) < TWO_PI):
+        raise ValueError(f"|dtheta| must be below 2 pi rad (a whole turn has no unique arc), got {np.abs(phi).max()}")
+    small = np.abs(phi) < 1e-6
+    safe_phi = np.where(small, 1.0, phi)
+    a = np.where(small, 1.0 - phi**2 / 6.0, np.sin(safe_phi) / safe_phi)
+    b = np.where(small, phi / 2.0 - phi**3 / 24.0, (1.0 - np.cos(safe_phi)) / safe_phi)
+    scale = 1.0 / ((a * a + b * b) * dt)
+    return np.stack([(a * dx + b * dy) * scale, (a * dy - b * dx) * scale, phi / dt], axis=-1)
+
+
 def rotation_matrix(theta: float) -> np.ndarray:
     """2x2 rotation matrix of angle ``theta`` (radians)."""
     c, s = np.cos(theta), np.sin(theta)

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localization.geometry import circular_mean, compose, integrate_twist, inverse, relative, wrap_angle
+from localization.geometry import (
+    circular_mean,
+    compose,
+    integrate_twist,
+    inverse,
+    relative,
+    twist_from_displacement,
+    wrap_angle,
+)
 
 
 def test_wrap_angle_lands_in_half_open_interval():
@@ -53,6 +61,21 @@ def test_integrate_twist_agrees_with_fine_euler_steps_and_straight_lines():
     np.testing.assert_allclose(integrate_twist(vx, vy, 1e-9, dt), [vx * dt, vy * dt, 1e-9 * dt], atol=1e-12)
     batch = integrate_twist(np.array([1.0, 2.0]), 0.0, np.array([0.0, 0.5]), 0.1)
     assert batch.shape == (2, 3)
+
+
+def test_twist_from_displacement_inverts_integrate_twist():
+    # The quarter circle of radius 2 m back to its twist: 1 m/s forward, 0.5 rad/s, for pi seconds.
+    np.testing.assert_allclose(twist_from_displacement(2.0, 2.0, np.pi / 2, np.pi), [1.0, 0.0, 0.5], atol=1e-12)
+    rng = np.random.default_rng(3)
+    displacement = np.column_stack([rng.normal(size=(500, 2)), rng.uniform(-np.pi, np.pi, 500)])
+    displacement[:50, 2] = rng.normal(size=50) * 1e-8  # the Taylor branch
+    dt = rng.uniform(0.001, 3.0, 500)
+    twist = twist_from_displacement(*displacement.T, dt)
+    np.testing.assert_allclose(integrate_twist(*twist.T, dt), displacement, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="dt must be positive"):
+        twist_from_displacement(1.0, 0.0, 0.1, 0.0)
+    with pytest.raises(ValueError, match="below 2 pi"):
+        twist_from_displacement(0.0, 0.0, 2 * np.pi, 1.0)
 
 
 def test_circular_mean_across_the_seam():
