@@ -95,8 +95,7 @@ def _from_params_yaml(path: Path) -> FilterSettingsFile:
     unknown = [name for name in unused if name not in NODE_PARAMETERS and name not in LAB_PARAMETERS]
     if unknown:
         raise ScenarioError(
-            f"{path}: unknown parameter(s) {unknown}: neither filter settings, nor the node's parameters, nor the "
-            "lab's"
+            f"{path}: unknown parameter(s) {unknown}: neither filter settings, nor the node's parameters, nor the lab's"
         )
     notes = [f"{path}: not used by a replay: {unused}"] if unused else []
     return FilterSettingsFile(filter=_checked(path, filter_values), node=node, notes=notes)
