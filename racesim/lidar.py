@@ -1,7 +1,9 @@
 """A simulated 2D lidar, a Hokuyo UST-10LX by default: true ranges from the world's segments, then its errors.
 
 Each beam's true range comes from a :class:`~racesim.raycaster.SegmentRaycaster` over the walls the car collides
-with, plus the moving obstacles of the moment. The measurement model then gives each beam one fate:
+with, plus the moving obstacles of the moment; the simulator's raycaster reports a wall half a cell past its face
+(:attr:`~racesim.world.World.wall_depth`, the filter's ray convention). The measurement model then gives each beam
+one fate:
 
 1. with probability ``p_dropout``: no return (``inf``);
 2. with probability ``p_random``: a return uniform in ``[range_min, range_max]``;

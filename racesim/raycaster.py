@@ -17,6 +17,10 @@ endpoint of two walls (a corner) cannot slip between them. A ray parallel to a s
 so that headings such as ``np.pi``, whose sine is 1.2e-16, count as exact) hits it only if the segment lies on
 the ray's line (both ends within ``LINE_TOLERANCE``), at its nearest point ahead (0 if the ray starts on it). A
 circle is hit where the ray enters it, at 0 when the ray starts inside.
+
+A hit on the indexed segments (the walls) is reported ``depth`` further along the ray (:class:`SegmentRaycaster`'s
+parameter; the simulator's walls are the faces of the map's blocked cells and it reports them half a cell deeper,
+the filter's ray convention); the per-call obstacles are reported where they are hit.
 """
 
 from __future__ import annotations
@@ -112,6 +116,20 @@ def _hit_obstacles(px, py, c, s, circles, extra):
     return best
 
 
+@numba.njit(cache=True, inline="always")
+def _reported(t_wall, depth, t_obstacle, max_range):
+    """The range a ray reports: its wall hit ``depth`` further on, or a nearer obstacle; ``inf`` past ``max_range``.
+
+    NaN (a NaN ray) stays NaN.
+    """
+    t = t_wall + depth
+    if t > max_range:
+        t = math.inf
+    if t_obstacle < t and t_obstacle <= max_range:
+        t = t_obstacle
+    return t
+
+
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_data):
     """Distance along the ray to the nearest indexed segment, or inf beyond ``max_range``.
@@ -185,7 +203,9 @@ def _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _cast_rays(n_lanes, origins, headings, max_range, x0, y0, cell, nx, ny, cell_start, cell_data, circles, extra, out):
+def _cast_rays(
+    n_lanes, origins, headings, max_range, depth, x0, y0, cell, nx, ny, cell_start, cell_data, circles, extra, out
+):
     n = headings.shape[0]
     n_blocks = (n + _BLOCK - 1) // _BLOCK
     # Each thread takes every n_lanes-th block of neighbouring rays: neighbouring beams cost alike and visit the
@@ -198,10 +218,7 @@ def _cast_rays(n_lanes, origins, headings, max_range, x0, y0, cell, nx, ny, cell
                 c = math.cos(headings[i])
                 s = math.sin(headings[i])
                 t = _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_data)
-                t_obstacle = _hit_obstacles(px, py, c, s, circles, extra)
-                if t_obstacle < t and t_obstacle <= max_range:
-                    t = t_obstacle
-                out[i] = t
+                out[i] = _reported(t, depth, _hit_obstacles(px, py, c, s, circles, extra), max_range)
 
 
 @numba.njit(cache=True, inline="always")
@@ -245,6 +262,7 @@ def _sweep(
     cos_beam,
     sin_beam,
     max_range,
+    depth,
     x0,
     y0,
     cell,
@@ -309,10 +327,8 @@ def _sweep(
                         out[b] = _nearer_segment_hit(0.0, 0.0, beam_c[b], beam_s[b], ax, ay, ex, ey, out[b])
     obstacles = circles.shape[0] or extra.shape[0]
     for b in range(n):
-        t = out[b]
-        if obstacles:
-            t = min(t, _hit_obstacles(px, py, beam_c[b], beam_s[b], circles, extra))
-        out[b] = t if t <= max_range else math.inf
+        t_obstacle = _hit_obstacles(px, py, beam_c[b], beam_s[b], circles, extra) if obstacles else math.inf
+        out[b] = _reported(out[b], depth, t_obstacle, max_range)
 
 
 def _as_array(value, columns, name):
@@ -363,14 +379,20 @@ class SegmentRaycaster:
     cell_size : float
         Edge of the coarse cells of the segment grid, metres (see :class:`~racesim.segment_grid.SegmentGrid`);
         the ranges do not depend on it.
+    depth : float
+        How much further along the ray a hit on the segments is reported, metres (see the module docstring).
 
     Attributes
     ----------
     grid : SegmentGrid
         The segments, indexed by the cells they cross.
+    depth : float
     """
 
-    def __init__(self, segments, cell_size=0.5):
+    def __init__(self, segments, cell_size=0.5, depth=0.0):
+        if not (math.isfinite(depth) and depth >= 0.0):
+            raise ValueError(f"depth must be a non-negative number of metres, got {depth!r}")
+        self.depth = float(depth)
         self.grid = SegmentGrid(segments, cell_size)
         ny, nx = self.grid.shape
         x0, y0 = self.grid.origin
@@ -405,8 +427,8 @@ class SegmentRaycaster:
         Returns
         -------
         ndarray of float64, shape (R,)
-            Distance to the nearest hit, metres; ``inf`` where nothing is hit within ``max_range``; 0 for a ray
-            that starts inside a circle; NaN for a ray whose origin or heading is NaN.
+            Distance to the nearest hit (a wall's ``depth`` further), metres; ``inf`` where nothing is hit within
+            ``max_range``; 0 for a ray that starts inside a circle; NaN for a ray whose origin or heading is NaN.
         """
         origins = np.ascontiguousarray(origins, dtype=np.float64)
         headings = np.ascontiguousarray(headings, dtype=np.float64)
@@ -419,6 +441,7 @@ class SegmentRaycaster:
             origins,
             headings,
             _check_max_range(max_range),
+            self.depth,
             *self._walk_args,
             circles,
             extra,
@@ -467,6 +490,7 @@ class SegmentRaycaster:
             cos_beam,
             sin_beam,
             _check_max_range(max_range),
+            self.depth,
             lo_x,
             lo_y,
             grid.cell_size,
@@ -502,4 +526,4 @@ class SegmentRaycaster:
         return self._fan_cache[1:]
 
     def __repr__(self):
-        return f"SegmentRaycaster({self.grid!r})"
+        return f"SegmentRaycaster({self.grid!r}, depth={self.depth})"

@@ -68,7 +68,7 @@ class Simulator:
     Parameters
     ----------
     grid : OccupancyGrid
-        The world's map (walls are traced from its blocked cells).
+        The world's map (its walls are the faces of its blocked cells).
     config : SimConfig
     seed : int
         Seeds the lidar and odometry noise streams (``SeedSequence(seed).spawn``); same seed, same run.
@@ -76,7 +76,7 @@ class Simulator:
     start_pose : sequence of 3 float
         Initial base_link pose, m and rad.
     world : World, optional
-        A world already built for ``grid`` (tracing the walls of a large map takes about a second).
+        A world already built for ``grid`` (the Stata basement's takes about 0.1 s).
     """
 
     def __init__(self, grid, config=None, seed=0, start_pose=(0.0, 0.0, 0.0), world=None):
@@ -84,7 +84,7 @@ class Simulator:
         self.grid = grid
         self.world = world or World(grid)
         self.dt = 1.0 / self.config.physics_hz
-        self.raycaster = SegmentRaycaster(self.world.segments)
+        self.raycaster = SegmentRaycaster(self.world.segments, depth=self.world.wall_depth)
         car = self.config.car
         self._footprint = box_polygon(car.length, car.width, car.body_ahead_of_rear_axle)
         self.check_pose(start_pose, "start pose")

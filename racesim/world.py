@@ -1,9 +1,12 @@
-"""The physical world: static walls traced from the occupancy map, and unmapped obstacles, in a pymunk Space.
+"""The physical world: static walls from the occupancy map, and unmapped obstacles, in a pymunk Space.
 
-Walls are the boundaries of the map's blocked cells (occupied, and unknown by default), traced with
-``pymunk.autogeometry.march_hard`` and simplified with ``simplify_curves``, so the car collides with what the map
-shows. The same segments feed the lidar, so it sees what the car hits. Obstacles are boxes and circles that exist
-in the world (they collide and are seen) but not in the map the filter uses; they can appear, move and vanish.
+Walls are the faces of the map's blocked cells (occupied, and unknown by default) that border free cells, merged
+into straight runs (:func:`wall_segments`), so the car collides with what the map shows. The lidar casts against
+the same segments and reports a wall :attr:`World.wall_depth` (half a cell) past its face along the beam, the
+filter's ray convention (``localization.raycast``): a range reaches half a cell past the beam's entry into the
+first blocked cell, as in the lab's ScanSimulator2D and f1tenth_gym. So the simulated lidar with its noise off
+returns the filter's ``exact`` ranges on the same map. Obstacles are boxes and circles that exist in the world
+(they collide and are seen where they are) but not in the map the filter uses; they can appear, move and vanish.
 """
 
 from __future__ import annotations
@@ -13,61 +16,48 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-import pymunk.autogeometry as autogeometry
 
-WALL_TILE_CELLS = 32
 WALL_RADIUS_M = 0.01
 COLLISION_CAR, COLLISION_WALL, COLLISION_OBSTACLE = 1, 2, 3
 
 
-def wall_segments(grid, tolerance_cells=1.0, tile_cells=WALL_TILE_CELLS):
-    """Trace the boundaries of a grid's blocked cells as world line segments.
+def wall_segments(grid):
+    """The edges between the free and the blocked cells of a grid, merged into straight runs, as world segments.
 
-    The map is marched tile by tile, skipping tiles that are all free or all blocked (most of a building map), so
-    that the Stata basement traces in about a second. The map's edge counts as blocked.
+    Every cell edge with a free cell on one side and a blocked one (or the map's outside) on the other is a wall;
+    the edges along one grid line that touch form one segment. These are the faces where the filter's ray casting
+    enters the first blocked cell, corners and staircases included (the Stata basement: about 9,000 segments in
+    0.03 s).
 
     Parameters
     ----------
     grid : OccupancyGrid
-    tolerance_cells : float
-        Simplification tolerance of ``simplify_curves``, cells. One cell straightens the staircases that a
-        raster makes of diagonal walls (a third of the segments of half a cell on the Stata map, so a faster
-        lidar) and keeps every wall within a cell of the map's.
-    tile_cells : int
-        Tile side, cells.
 
     Returns
     -------
-    ndarray, shape (M, 4)
-        Segments ``[x0, y0, x1, y1]`` in world metres.
+    ndarray of float64, shape (M, 4)
+        Segments ``[x0, y0, x1, y1]`` in world metres (the grid's origin and yaw applied).
     """
-    padded = np.pad(grid.blocked, 1, constant_values=True).astype(np.float64)
-    rows = padded.tolist()  # list indexing is the cheapest lookup for march_hard's per-sample callback
+    free = np.pad(grid.free, 1, constant_values=False)
+    # vertical[r, c]: the edge x = c between columns c - 1 and c of row r; horizontal[r, c]: the edge y = r.
+    vertical = free[1:-1, :-1] != free[1:-1, 1:]
+    horizontal = free[:-1, 1:-1] != free[1:, 1:-1]
+    col, first_row, end_row = _runs(vertical.T)
+    row, first_col, end_col = _runs(horizontal)
+    starts = np.concatenate([np.column_stack([col, first_row]), np.column_stack([first_col, row])])
+    ends = np.concatenate([np.column_stack([col, end_row]), np.column_stack([end_col, row])])
+    return np.column_stack([grid.grid_to_world(starts.astype(float)), grid.grid_to_world(ends.astype(float))])
 
-    def sample(point):
-        return rows[int(point[1] + 0.5)][int(point[0] + 0.5)]
 
-    height, width = padded.shape
-    polylines = []
-    for y0 in range(0, height - 1, tile_cells):
-        for x0 in range(0, width - 1, tile_cells):
-            y1, x1 = min(y0 + tile_cells, height - 1), min(x0 + tile_cells, width - 1)
-            tile = padded[y0 : y1 + 1, x0 : x1 + 1]
-            if tile.min() == tile.max():
-                continue
-            bounds = pymunk.BB(x0, y0, x1, y1)
-            polylines.extend(autogeometry.march_hard(bounds, x1 - x0 + 1, y1 - y0 + 1, 0.5, sample))
-    segments = []
-    for polyline in polylines:
-        points = np.array([(p.x, p.y) for p in autogeometry.simplify_curves(polyline, tolerance_cells)])
-        segments.append(np.hstack([points[:-1], points[1:]]))
-    if not segments:
-        return np.zeros((0, 4))
-    # Sample s of the padded grid is the centre of cell s - 1, at grid coordinate s - 0.5.
-    cells = np.vstack(segments) - 0.5
-    starts = grid.grid_to_world(cells[:, :2])
-    ends = grid.grid_to_world(cells[:, 2:])
-    return np.hstack([starts, ends])
+def _runs(edges):
+    """Maximal runs of True along axis 1 of a bool ``(n, m)`` array: ``(line, first, end)`` int arrays."""
+    padded = np.zeros((edges.shape[0], edges.shape[1] + 2), dtype=np.int8)
+    padded[:, 1:-1] = edges
+    steps = np.diff(padded, axis=1)
+    line, first = np.nonzero(steps == 1)
+    _, end = np.nonzero(steps == -1)
+    # np.nonzero scans row by row, so the k-th start and the k-th end belong to the same run.
+    return line, first, end
 
 
 @dataclass(frozen=True)
@@ -129,6 +119,11 @@ class World:
             shapes.append(shape)
         self.space.add(*shapes)
         self._obstacles = {}
+
+    @property
+    def wall_depth(self):
+        """How far past a wall's face the lidar sees it, metres: half a cell along the beam (the ray convention)."""
+        return 0.5 * self.grid.resolution
 
     @property
     def obstacles(self):

@@ -40,7 +40,7 @@ class RaceCarEnv(gymnasium.Env):
     ----------
     map : str, Path or OccupancyGrid
         A map name on the map search path (the package's maps, then ``$RACELAB_MAP_PATH``), a map_server
-        YAML path, or a grid. Its walls are traced once per env (once per map per process) and reused on reset.
+        YAML path, or a grid. Its walls are built once per env (once per map per process) and reused on reset.
     start_pose : sequence of 3 float
         Default base_link start pose ``(x, y, theta)`` in the map frame, m and rad; the car's footprint must lie in
         free cells there.
@@ -180,7 +180,7 @@ class RaceCarEnv(gymnasium.Env):
         )
 
         self.grid = map if isinstance(map, OccupancyGrid) else load_map(map)
-        # Walls are traced once per env (about 1 s for the Stata basement); every episode reuses the world.
+        # The world is built once per env (about 0.1 s for the Stata basement); every episode reuses it.
         self.world = World(self.grid)
         self.simulator = Simulator(self.grid, self.sim_config, seed=0, start_pose=start_pose, world=self.world)
         self.start_pose = np.array(start_pose, dtype=np.float64)

@@ -13,11 +13,13 @@ import math
 import numba
 import numpy as np
 
-from racesim.raycaster import _cast_walls, _hit_obstacles
+from racesim.raycaster import _cast_walls, _hit_obstacles, _reported
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _walk_poses(poses, cos_beam, sin_beam, max_range, x0, y0, cell, nx, ny, cell_start, cell_data, circles, extra, out):
+def _walk_poses(
+    poses, cos_beam, sin_beam, max_range, depth, x0, y0, cell, nx, ny, cell_start, cell_data, circles, extra, out
+):
     for p in range(poses.shape[0]):
         px, py = poses[p, 0], poses[p, 1]
         cos_t, sin_t = math.cos(poses[p, 2]), math.sin(poses[p, 2])
@@ -25,8 +27,7 @@ def _walk_poses(poses, cos_beam, sin_beam, max_range, x0, y0, cell, nx, ny, cell
             c = cos_t * cos_beam[b] - sin_t * sin_beam[b]
             s = sin_t * cos_beam[b] + cos_t * sin_beam[b]
             t = _cast_walls(px, py, c, s, max_range, x0, y0, cell, nx, ny, cell_start, cell_data)
-            t_obstacle = _hit_obstacles(px, py, c, s, circles, extra)
-            out[p, b] = t_obstacle if t_obstacle < t and t_obstacle <= max_range else t
+            out[p, b] = _reported(t, depth, _hit_obstacles(px, py, c, s, circles, extra), max_range)
 
 
 def scan_many(caster, poses, angles, max_range, circles=None, extra_segments=None):
@@ -49,7 +50,7 @@ def scan_many(caster, poses, angles, max_range, circles=None, extra_segments=Non
     Returns
     -------
     ndarray of float64, shape (N, B)
-        Metres, ``inf`` for no hit within ``max_range``.
+        Metres (a wall ``caster.depth`` further), ``inf`` for no hit within ``max_range``.
     """
     poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)
     angles = np.ascontiguousarray(angles, dtype=np.float64)
@@ -63,6 +64,7 @@ def scan_many(caster, poses, angles, max_range, circles=None, extra_segments=Non
         np.cos(angles),
         np.sin(angles),
         float(max_range),
+        caster.depth,
         *grid.origin,
         grid.cell_size,
         nx,

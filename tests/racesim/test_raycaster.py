@@ -232,49 +232,6 @@ def test_axis_aligned_rays_on_a_lattice_of_walls_agree_with_brute_force(cell_siz
     np.testing.assert_allclose(caster.cast(origins, headings, 12.0), expected, rtol=0, atol=1e-9)
 
 
-def _runs(boundary):
-    """Maximal runs of True along axis 1 of a bool ``(n, m)`` array: ``(line, first, end)`` int arrays."""
-    padded = np.zeros((boundary.shape[0], boundary.shape[1] + 2), dtype=np.int8)
-    padded[:, 1:-1] = boundary
-    steps = np.diff(padded, axis=1)
-    line, first = np.nonzero(steps == 1)
-    line_end, end = np.nonzero(steps == -1)
-    # np.nonzero scans row by row, so the k-th start and the k-th end belong to the same run.
-    assert np.array_equal(line, line_end)
-    return line, first, end
-
-
-def grid_boundary_segments(grid, merge=True):
-    """World segments along every cell edge between a free cell and a blocked one (or the map's edge).
-
-    Parameters
-    ----------
-    grid : OccupancyGrid
-    merge : bool
-        Merge collinear edges that touch into one segment (far fewer segments, the same walls).
-
-    Returns
-    -------
-    ndarray of float64, shape (M, 4)
-        ``[x0, y0, x1, y1]`` in the world, metres (the grid's origin and yaw applied).
-    """
-    free = np.pad(grid.free, 1, constant_values=False)
-    # vertical[r, c]: the edge x = c between columns c - 1 and c of row r; horizontal[r, c]: the edge y = r.
-    vertical = free[1:-1, :-1] != free[1:-1, 1:]
-    horizontal = free[:-1, 1:-1] != free[1:, 1:-1]
-    if merge:
-        col, first_row, end_row = _runs(vertical.T)
-        row, first_col, end_col = _runs(horizontal)
-    else:
-        first_row, col = np.nonzero(vertical)
-        end_row = first_row + 1
-        row, first_col = np.nonzero(horizontal)
-        end_col = first_col + 1
-    starts = np.concatenate([np.column_stack([col, first_row]), np.column_stack([first_col, row])])
-    ends = np.concatenate([np.column_stack([col, end_row]), np.column_stack([end_col, row])])
-    return np.column_stack([grid.grid_to_world(starts.astype(float)), grid.grid_to_world(ends.astype(float))])
-
-
 @pytest.mark.parametrize(
     ("span", "beams"), [(math.radians(270.0), 1081), (2 * math.pi, 720), (0.3, 11), (math.radians(359.0), 2)]
 )
@@ -326,30 +283,60 @@ def basement_loop():
     return load_map("basement_loop")
 
 
-@pytest.mark.parametrize("merge", [True, False])
-def test_walls_from_the_project_map_agree_with_the_grid_caster(basement_loop, merge):
+def cell_edges(grid):
+    """One world segment per cell edge between a free cell and a blocked one (or the map's outside): the walls as
+    :func:`~racesim.world.wall_segments` draws them, before it merges them into runs."""
+    free = np.pad(grid.free, 1, constant_values=False)
+    first_row, col = np.nonzero(free[1:-1, :-1] != free[1:-1, 1:])  # the edge x = col of row first_row
+    row, first_col = np.nonzero(free[:-1, 1:-1] != free[1:, 1:-1])  # the edge y = row of column first_col
+    starts = np.concatenate([np.column_stack([col, first_row]), np.column_stack([first_col, row])]).astype(float)
+    ends = starts + np.concatenate([np.tile([0.0, 1.0], (col.size, 1)), np.tile([1.0, 0.0], (row.size, 1))])
+    return np.column_stack([grid.grid_to_world(starts), grid.grid_to_world(ends)])
+
+
+def test_the_walls_are_where_the_filter_enters_the_first_blocked_cell(basement_loop):
+    """Cast against the traced walls, merged or edge by edge, a ray stops where the exact method enters its first
+    blocked cell: half a cell short of the exact range."""
     grid = basement_loop
-    segments = grid_boundary_segments(grid, merge=merge)
-    caster = SegmentRaycaster(segments, cell_size=0.5)
     poses = grid.sample_free_poses(12, np.random.default_rng(11))
     angles = np.linspace(-3 * np.pi / 4, 3 * np.pi / 4, 1081)
-    expected = range_method(grid, "exact", max_range=10.0).ranges(poses, angles)
-    ranges = np.stack([caster.sweep(pose, angles, 10.0) for pose in poses])
-    grid_hit = expected < 10.0 - 1e-9
-    # Where the grid caster hits a cell edge the segments are hit at the same distance, and only there.
+    entry = range_method(grid, "exact", max_range=11.0).ranges(poses, angles) - grid.resolution / 2
+    grid_hit = entry <= 10.0
     assert grid_hit.mean() > 0.5
-    np.testing.assert_array_equal(np.isfinite(ranges), grid_hit)
-    np.testing.assert_allclose(ranges[grid_hit], expected[grid_hit], rtol=0, atol=1e-6)
+    for segments in (wall_segments(grid), cell_edges(grid)):
+        caster = SegmentRaycaster(segments, cell_size=0.5)
+        ranges = np.stack([caster.sweep(pose, angles, 10.0) for pose in poses])
+        np.testing.assert_array_equal(np.isfinite(ranges), grid_hit)
+        np.testing.assert_allclose(ranges[grid_hit], entry[grid_hit], rtol=0, atol=1e-9)
 
 
 def test_merged_wall_runs_are_far_fewer_segments_for_the_same_walls(basement_loop):
-    merged = grid_boundary_segments(basement_loop, merge=True)
-    single = grid_boundary_segments(basement_loop, merge=False)
+    merged = wall_segments(basement_loop)
+    single = cell_edges(basement_loop)
     assert merged.shape[0] < single.shape[0] / 4
     length = np.hypot(merged[:, 2] - merged[:, 0], merged[:, 3] - merged[:, 1])
     single_length = np.hypot(single[:, 2] - single[:, 0], single[:, 3] - single[:, 1])
     assert length.sum() == pytest.approx(single_length.sum(), rel=1e-12)
     np.testing.assert_allclose(single_length, basement_loop.resolution, rtol=1e-9)
+
+
+def test_wall_hits_are_reported_depth_further_and_obstacles_where_they_are():
+    deep = SegmentRaycaster(square(), cell_size=0.5, depth=0.025)
+    east = np.zeros((1, 2)), np.array([0.0])
+    assert deep.sweep(np.zeros(3), AXES, 20.0).tolist() == pytest.approx([5.025] * 4, abs=1e-12)
+    assert deep.cast(*east, 20.0)[0] == pytest.approx(5.025, abs=1e-12)
+    # 0.3 rad off the normal the wall is entered at 5 / cos(0.3) and reported depth further along the ray.
+    assert deep.cast(np.zeros((1, 2)), np.array([0.3]), 20.0)[0] == pytest.approx(5 / math.cos(0.3) + 0.025)
+    # An obstacle is where it is, even between a wall's face and the depth it is reported at.
+    assert deep.cast(*east, 20.0, circles=[[2.0, 0.0, 0.5]])[0] == pytest.approx(1.5, abs=1e-12)
+    assert deep.cast(*east, 20.0, circles=[[5.5, 0.0, 0.49]])[0] == pytest.approx(5.01, abs=1e-12)
+    # max_range applies to the reported range.
+    assert deep.sweep(np.zeros(3), AXES, 5.025).tolist() == pytest.approx([5.025] * 4, abs=1e-12)
+    assert deep.sweep(np.zeros(3), AXES, 5.01).tolist() == [np.inf] * 4
+    assert deep.cast(*east, 5.01)[0] == np.inf
+    assert np.isnan(deep.cast(np.array([[np.nan, 0.0]]), np.array([0.0]), 20.0)[0])
+    with pytest.raises(ValueError, match="depth"):
+        SegmentRaycaster(square(), depth=-0.01)
 
 
 def test_nan_rays_give_nan_and_bad_input_is_refused():

@@ -6,9 +6,14 @@ import numpy as np
 import pytest
 from conftest import box_room
 
+from localization.map import load_map
+from localization.raycast import range_method
+from racesim.lidar import LidarConfig
 from racesim.messages import Collision, LaserScan, Odometry
-from racesim.simulator import Simulator
+from racesim.simulator import SimConfig, Simulator
 from racesim.world import Obstacle, World
+
+NOISE_FREE = LidarConfig(sigma_hit_m=0.0, p_short=0.0, p_dropout=0.0, p_random=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +74,8 @@ def test_a_wall_stops_the_car_and_is_reported(sim):
 
 def test_unmapped_obstacles_are_seen_and_hit_but_not_in_the_map(sim, room):
     ahead = sim.scan().ranges[540]
-    assert ahead == pytest.approx(4.0 - (-2.0 + 0.275), abs=0.05)
+    # The wall's face is at x = 4 m; the lidar sees it half a cell deeper, at its cell's centre.
+    assert ahead == pytest.approx(4.0 + room.resolution / 2 - (-2.0 + 0.275), abs=0.05)
     sim.add_obstacle(Obstacle("crate", pose=(0.0, 0.0, 0.0), size=(0.4, 0.4)))
     assert sim.scan().ranges[540] == pytest.approx(0.0 - 0.2 - (-2.0 + 0.275), abs=0.05)
     assert room.is_free([0.0, 0.0])  # the filter's map knows nothing of it
@@ -143,3 +149,23 @@ def test_disturbance_hooks(sim):
     sim.odometry_bias = (0.5, 0.0)
     odometry = [e for e in sim.advance(0.2) if isinstance(e, Odometry)]
     assert np.mean([o.vx for o in odometry]) == pytest.approx(1.5, rel=0.05)
+
+
+@pytest.mark.parametrize("map_name", ["basement_loop", "stata_basement"])
+def test_the_noise_free_lidar_returns_the_filters_exact_ranges(map_name, request):
+    """The simulator's walls are the faces of the map's blocked cells and its lidar sees them half a cell deeper:
+    the filter's ray convention. So with the lidar's noise off, every beam is the exact method's range on the same
+    map, to the float32 rounding of a LaserScan (at most 2^-24 of the range: 0.6 um at 10 m)."""
+    grid = request.getfixturevalue("stata_map") if map_name == "stata_basement" else load_map(map_name)
+    sim = Simulator(grid, SimConfig(lidar=NOISE_FREE), start_pose=(0.0, 0.0, 0.0))  # a free start on both maps
+    laser_poses = grid.sample_free_poses(200, np.random.default_rng(12))
+    scans = np.stack([sim.lidar.scan(0.0, pose).ranges for pose in laser_poses]).astype(np.float64)
+    sim.close()
+    config = sim.config.lidar
+    exact = range_method(grid, "exact", max_range=config.range_max).ranges(laser_poses, sim.lidar.angles)
+    seen = np.isfinite(scans)
+    np.testing.assert_allclose(scans[seen], exact[seen], rtol=2.0**-24, atol=0)
+    # Nothing within range_max is +inf (the exact method caps it at range_max), too close is -inf.
+    np.testing.assert_array_equal(exact[np.isposinf(scans)], config.range_max)
+    assert np.all(exact[np.isneginf(scans)] < config.range_min)
+    assert seen.mean() > 0.5

@@ -17,18 +17,13 @@ def segment_lengths(segments):
 def test_walls_of_a_box_room_are_its_four_inner_faces(origin_yaw):
     grid = box_room(2.0, resolution=0.1, origin_yaw=origin_yaw)
     segments = wall_segments(grid)
+    assert segments.shape == (4, 4)  # the edges along each side merged into one run
     assert segment_lengths(segments).sum() == pytest.approx(8.0, abs=1e-9)
     # Every endpoint lies on the free square's boundary, |x| = 1 or |y| = 1, whatever the grid's yaw.
     c, s = np.cos(-origin_yaw), np.sin(-origin_yaw)
     for x, y in segments.reshape(-1, 2):
         u, v = c * x - s * y, s * x + c * y  # back into the room's own axes
         assert max(abs(u), abs(v)) == pytest.approx(1.0, abs=1e-9)
-
-
-def test_tiles_do_not_change_the_traced_walls():
-    grid = box_room(3.0, resolution=0.05)
-    for tile in (8, 17, 32, 1000):
-        assert segment_lengths(wall_segments(grid, tile_cells=tile)).sum() == pytest.approx(12.0, abs=1e-9)
 
 
 def test_a_pillar_adds_its_perimeter():

@@ -94,9 +94,9 @@ class Harness:
         """Text of every line at ``level`` or above that the named node has logged so far."""
         return [log.msg for log in self.logs if log.name == node_name and log.level >= level]
 
-    def wait_for_warning(self, text, node_name="particle_filter", level=Log.WARN):
+    def wait_for_warning(self, text, node_name="particle_filter", level=Log.WARN, timeout_s=DEADLINE_S):
         """Spin until the node has logged a line at ``level`` or above containing ``text``; whether it did."""
-        return self.spin_until(lambda: any(text in w for w in self.warnings(node_name, level)))
+        return self.spin_until(lambda: any(text in w for w in self.warnings(node_name, level)), timeout_s)
 
     # --- inputs -----------------------------------------------------------------------------------------------
 

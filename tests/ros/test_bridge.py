@@ -56,6 +56,7 @@ BRIDGE_COMMAND = (sys.executable, "-m", "experiments.ros_bridge", "--ros-args")
 CONVERGED_AFTER_S = 2.0
 MAX_ERROR_M = 0.15
 MIN_PROCESSED = 0.9
+PROCESS_START_S = 120.0  # fail-safe only: a fresh process imports rclpy and pymunk and loads numba kernels
 DEEP_SENSOR_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.BEST_EFFORT)  # sees every scan
 STATA_DURATION_S = 20.0
 STATA_END_NS = 20 * 10**9  # the last physics step has a scan and an odometry message
@@ -365,7 +366,11 @@ def test_the_bridge_process_waits_for_a_filter_and_stops_on_ctrl_c(harness):
         text=True,
     )
     try:
-        assert harness.wait_for_warning("waiting for a node to subscribe", node_name=BRIDGE, level=Log.INFO)
+        # A fresh process may compile numba kernels whose cache is cold (a fresh clone): allow for it.
+        started = harness.wait_for_warning(
+            "waiting for a node to subscribe", node_name=BRIDGE, level=Log.INFO, timeout_s=PROCESS_START_S
+        )
+        assert started
     finally:
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=30)
