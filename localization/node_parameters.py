@@ -84,7 +84,7 @@ LAB_PARAMETERS: Mapping[str, str] = MappingProxyType(
         "max_particles": "use num_particles",
         "max_viz_particles": "use particle_decimation (every k-th particle on /pf/particles)",
         "theta_discretization": "use scan_theta_discretization",
-        "max_range": "ranges are clipped at the sensor table's z_max, table_width - 1 pixels",
+        "max_range": "",
         "squash_factor": "use squash_exponent = 1 / squash_factor",
         "viz": "/pf/particles is built only while someone subscribes; particle_decimation 0 publishes none",
         "fine_timing": "no equivalent; python -m localization.ros.bench measures the node's latency",

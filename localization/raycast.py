@@ -1,13 +1,23 @@
 """Ray casting on an occupancy grid: the expected ranges of a lidar at given poses.
 
 Every method answers the same question through :meth:`RangeMethod.ranges`: for sensor poses ``(N, 3)`` in the
-world and beam angles ``(B,)`` relative to the sensor, the distance in metres along each beam to the first
-blocked cell or the map edge, clipped at ``max_range``; 0 for a beam that starts in a blocked cell or off the map.
+world and beam angles ``(B,)`` relative to the sensor, the range in metres of each beam, clipped at
+``max_range``; 0 for a beam that starts in a blocked cell or off the map.
+
+The convention (the field's: the lab's ScanSimulator2D and f1tenth_gym): a range is the distance along the beam
+to where it enters the first blocked cell, or leaves the map, plus half a cell (``RANGE_PAST_ENTRY_CELLS``). At
+normal incidence it reaches the centre of the blocked cell. The field's simulators march on the distance
+transform of cell centres and stop at the first sample inside a blocked cell, anywhere from its face to one cell
+past it along the beam, so their ranges are this one plus a spread of half a cell either way (measured against
+the lab's simulator: a signed median of -0.7 mm on the Stata basement, where stopping at the face gave -26 mm).
 
 - ``exact``: Amanatides-Woo grid traversal visiting every cell a ray crosses; the reference.
 - ``ray_marching``: sphere tracing on the map's distance field, finishing cell by cell near walls.
-- ``lookup``: ranges precomputed with ``exact`` from every free cell centre for ``theta_discretization``
-  headings, stored as uint16 for free cells only and cached on disk keyed by the map and the parameters.
+- ``lookup``: ranges precomputed with ``exact`` for ``theta_discretization`` headings and cached on disk keyed by
+  the map and the parameters: a row per free cell (:mod:`localization.cell_table`) when it fits in
+  ``max_memory_mb``, else the free runs of lanes along each heading (:mod:`localization.lane_table`).
+- ``scan_simulator_2d``: the lab's ScanSimulator2D itself (:mod:`localization.scan_simulator_2d`), for comparing
+  with the lab; its ranges follow the convention above only on average.
 
 Build one with :func:`range_method`. The per-ray kernels (``cast_exact``, ``cast_marching``, and ``lookup_row``,
 ``heading_bins``, ``lookup_column``) are numba functions that other compiled code (the sensor model) calls.
@@ -20,20 +30,27 @@ import math
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import IO, TYPE_CHECKING, Any, ClassVar
 
 import numba
 import numpy as np
 import numpy.typing as npt
+
+from localization import scan_simulator_2d
 
 if TYPE_CHECKING:
     from localization.map import OccupancyGrid
 
 DEFAULT_THETA_DISCRETIZATION = 500
 LOOKUP_CACHE_VARIABLE = "LOCALIZATION_CACHE_DIR"
-LOOKUP_FORMAT_VERSION = 1
-UINT16_MAX = 65535
+LOOKUP_FORMAT_VERSION = 3  # 2: ranges reach half a cell past the entry into the first blocked cell; 3: two layouts
+DEFAULT_LOOKUP_MAX_MEMORY_MB = 500.0
+"""The lookup table's memory cap by default, MB: the Stata basement's rows per free cell (319 MB) fit."""
+RANGE_PAST_ENTRY_CELLS = 0.5
+"""How far a range reaches past the beam's entry into the first blocked cell (or exit from the map), cells along
+the beam: the mean of the lab's ScanSimulator2D and of f1tenth_gym (see the module docstring)."""
 # Sphere tracing steps by the distance-field value minus this bound on how far a point in a cell can be from the
 # cell centre plus how far a blocked cell reaches from its own centre (two half diagonals, in cells).
 _MARCH_SAFETY_CELLS = math.sqrt(2.0)
@@ -46,7 +63,7 @@ def _outside(width: int, height: int, ix: int, iy: int) -> bool:
 
 @numba.njit(cache=True)
 def cast_exact(blocked: np.ndarray, gx: float, gy: float, theta: float, max_cells: float) -> float:
-    """Distance in cells from grid point ``(gx, gy)`` along heading ``theta`` to the first blocked or outside cell.
+    """Range in cells from grid point ``(gx, gy)`` along heading ``theta``: half a cell past the first blocked cell.
 
     Parameters
     ----------
@@ -61,7 +78,8 @@ def cast_exact(blocked: np.ndarray, gx: float, gy: float, theta: float, max_cell
     Returns
     -------
     float
-        Distance in cells, in ``[0, max_cells]``; 0 when the start cell is blocked or off the map.
+        The distance in cells along the ray to where it enters the first blocked cell or leaves the map, plus
+        ``RANGE_PAST_ENTRY_CELLS``, capped at ``max_cells``; 0 when the start cell is blocked or off the map.
     """
     height, width = blocked.shape
     ix = math.floor(gx)
@@ -99,7 +117,7 @@ def cast_exact(blocked: np.ndarray, gx: float, gy: float, theta: float, max_cell
         if t >= max_cells:
             return max_cells
         if _outside(width, height, ix, iy) or blocked[iy, ix]:
-            return t
+            return min(t + RANGE_PAST_ENTRY_CELLS, max_cells)
 
 
 @numba.njit(cache=True)
@@ -108,7 +126,7 @@ def cast_marching(distance_cells: np.ndarray, gx: float, gy: float, theta: float
 
     Far from walls the ray advances by the distance-field value less a safety margin, which can never cross a
     blocked cell; within two cells of a wall it advances to the next cell boundary, so thin walls and corners are
-    not skipped.
+    not skipped. The range is measured from where the ray enters the blocked (or outside) cell it finds.
     """
     height, width = distance_cells.shape
     c = math.cos(theta)
@@ -121,11 +139,17 @@ def cast_marching(distance_cells: np.ndarray, gx: float, gy: float, theta: float
         y = gy + t * s
         ix = math.floor(x)
         iy = math.floor(y)
-        if _outside(width, height, ix, iy):
-            return t
+        if _outside(width, height, ix, iy) or distance_cells[iy, ix] == 0.0:
+            if t == 0.0:  # the start cell
+                return 0.0
+            # Entered where the ray crosses the later of the cell's two near faces (slab method). Rounding can put
+            # a sample of a nearly axis-aligned ray one row or column too far: a face crossed after the sample is
+            # not one it entered by.
+            enter_x = ((ix - gx) * inv_c if c > 0.0 else (ix + 1.0 - gx) * inv_c) if c != 0.0 else -math.inf
+            enter_y = ((iy - gy) * inv_s if s > 0.0 else (iy + 1.0 - gy) * inv_s) if s != 0.0 else -math.inf
+            entered = max(enter_x if enter_x <= t else -math.inf, enter_y if enter_y <= t else -math.inf)
+            return min((entered if entered > -math.inf else t) + RANGE_PAST_ENTRY_CELLS, max_cells)
         d = distance_cells[iy, ix]
-        if d == 0.0:
-            return t
         if d > 2.0:
             t += d - _MARCH_SAFETY_CELLS
         else:
@@ -196,44 +220,6 @@ def _ranges_marching(
         b = i - p * n_beams
         pose = grid_poses[p]
         out[p, b] = cast_marching(distance_cells, pose[0], pose[1], pose[2] + angles[b], max_cells) * resolution
-
-
-@numba.njit(cache=True, parallel=True)
-def _ranges_lookup(
-    table: np.ndarray,
-    free_index: np.ndarray,
-    grid_poses: np.ndarray,
-    beam_bins: np.ndarray,
-    bins_per_radian: float,
-    quantum: float,
-    out: np.ndarray,
-) -> None:
-    n_bins = table.shape[1]
-    for p in numba.prange(grid_poses.shape[0]):
-        row = lookup_row(free_index, grid_poses[p, 0], grid_poses[p, 1])
-        if row < 0:
-            out[p, :] = 0.0
-            continue
-        base = heading_bins(grid_poses[p, 2], bins_per_radian, n_bins)
-        for b in range(beam_bins.shape[0]):
-            out[p, b] = table[row, lookup_column(base, beam_bins[b], n_bins)] * quantum
-
-
-@numba.njit(cache=True, parallel=True)
-def _build_lookup_table(
-    blocked: np.ndarray,
-    free_cells: np.ndarray,
-    n_bins: int,
-    max_cells: float,
-    cells_per_quantum: float,
-    table: np.ndarray,
-) -> None:
-    for row in numba.prange(free_cells.shape[0]):
-        gx = free_cells[row, 0] + 0.5
-        gy = free_cells[row, 1] + 0.5
-        for k in range(n_bins):
-            theta = 2.0 * math.pi * k / n_bins
-            table[row, k] = np.uint16(round(cast_exact(blocked, gx, gy, theta, max_cells) * cells_per_quantum))
 
 
 class RangeMethod(abc.ABC):
@@ -324,13 +310,72 @@ class RayMarchingRangeMethod(RangeMethod):
         return self.distance_cells.nbytes
 
 
-class LookupRangeMethod(RangeMethod):
-    """Ranges precomputed from every free cell centre for ``theta_discretization`` headings.
+class ScanSimulator2DRangeMethod(RangeMethod):
+    """The lab's ScanSimulator2D: ray marching on the distance transform of cell centres, world headings in bins.
 
-    The table has one row of ``theta_discretization`` uint16 ranges per free cell (quantum
-    ``max_range / 65535``), so a particle's beams read one contiguous row. It is built once with the exact method
-    and cached on disk under ``$LOCALIZATION_CACHE_DIR`` (default ``~/.cache/racelab``), keyed by the map's
-    content and the parameters; later starts memory-map the cached file.
+    See :mod:`localization.scan_simulator_2d` for the algorithm. Unknown cells count as the grid says
+    (``unknown_is_occupied``); the lab's sensor model reads them as free.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    max_range : float
+        Range cap, metres (the lab's simulator has none).
+    theta_discretization : int
+        Number of heading bins over a full turn (the lab's ``scan_theta_discretization``).
+    epsilon : float
+        The march stops where the distance transform is at most this, metres.
+    """
+
+    name = "scan_simulator_2d"
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        max_range: float = 10.0,
+        theta_discretization: int = DEFAULT_THETA_DISCRETIZATION,
+        epsilon: float = scan_simulator_2d.DEFAULT_EPSILON_M,
+    ) -> None:
+        super().__init__(grid, max_range)
+        if not (math.isfinite(epsilon) and epsilon >= 0):
+            raise ValueError(f"epsilon must be a non-negative number of metres, got {epsilon!r}")
+        self.cosines, self.sines = scan_simulator_2d.heading_table(theta_discretization)
+        self.theta_discretization = int(theta_discretization)
+        self.epsilon = float(epsilon)
+        self.distance_cells = scan_simulator_2d.distance_transform(grid.blocked)
+
+    def _cast(self, grid_poses: np.ndarray, angles: np.ndarray, out: np.ndarray) -> None:
+        scan_simulator_2d.ranges_into(
+            self.distance_cells,
+            grid_poses,
+            angles,
+            float(self.grid.origin[2]),
+            self.cosines,
+            self.sines,
+            self.epsilon / self.grid.resolution,
+            self.max_cells,
+            self.grid.resolution,
+            out,
+        )
+
+    @property
+    def nbytes(self) -> int:
+        return self.distance_cells.nbytes + self.cosines.nbytes + self.sines.nbytes
+
+
+class LookupRangeMethod(RangeMethod):
+    """Ranges precomputed with the exact method for ``theta_discretization`` headings, read from memory.
+
+    The table takes the first of two layouts that fits in ``max_memory_mb``:
+
+    - ``cells`` (:class:`~localization.cell_table.CellTable`): a row of uint16 ranges per free cell, so that a
+      particle's beams read one contiguous row; the fastest, at ``2 theta_discretization`` bytes per free cell.
+    - ``lanes`` (:class:`~localization.lane_table.LaneTable`): the free runs of lanes one cell wide along each
+      heading (a CDDT), one bisection per beam; its memory follows the length of the walls, not the free area.
+
+    It is built once and cached on disk under ``$LOCALIZATION_CACHE_DIR`` (default ``~/.cache/racelab``), keyed by
+    the map's content, the parameters and the layout; later starts memory-map a cached per-cell table and read a
+    cached lane table.
 
     Parameters
     ----------
@@ -341,6 +386,20 @@ class LookupRangeMethod(RangeMethod):
         Number of heading bins over a full turn (the lab's ``scan_theta_discretization``).
     cache : bool
         Whether to read and write the on-disk cache.
+    max_memory_mb : float
+        Most memory the table may take, MB of 1e6 bytes (the sensor model's ``lookup_max_memory``).
+
+    Attributes
+    ----------
+    table : CellTable or LaneTable
+        The table, of layout ``table.kind``.
+    build_seconds : float
+        Time the table took to build, 0 when it came from the cache.
+
+    Raises
+    ------
+    ValueError
+        For a bad argument, or when not even the lane table fits in ``max_memory_mb`` (naming both sizes).
     """
 
     name = "lookup"
@@ -351,66 +410,62 @@ class LookupRangeMethod(RangeMethod):
         max_range: float = 10.0,
         theta_discretization: int = DEFAULT_THETA_DISCRETIZATION,
         cache: bool = True,
+        max_memory_mb: float = DEFAULT_LOOKUP_MAX_MEMORY_MB,
     ) -> None:
         super().__init__(grid, max_range)
         if int(theta_discretization) != theta_discretization or theta_discretization < 1:
             raise ValueError(f"theta_discretization must be a positive integer, got {theta_discretization!r}")
-        self.theta_discretization = int(theta_discretization)
-        self.bins_per_radian = self.theta_discretization / (2.0 * math.pi)
-        self.quantum = self.max_range / UINT16_MAX
-        free = grid.free
-        rows, cols = np.nonzero(free)
-        self.free_index = np.full(free.shape, -1, dtype=np.int32)
-        self.free_index[rows, cols] = np.arange(rows.size, dtype=np.int32)
-        self._free_cells = np.column_stack([cols, rows]).astype(np.int64)
-        self.cache_path = lookup_cache_dir() / (
-            f"lookup_v{LOOKUP_FORMAT_VERSION}_{grid.digest}_{self.theta_discretization}_{self.max_range:g}m.npy"
-        )
-        self.build_seconds = 0.0
-        self.loaded_from_cache = False
-        cached = self._load_cached() if cache else None
-        self.table: np.ndarray
-        if cached is None:
-            started = time.perf_counter()
-            self.table = self._build()
-            self.build_seconds = time.perf_counter() - started
-            if cache:
-                self.save_to_cache()
-        else:
-            self.table = cached
+        if not (math.isfinite(max_memory_mb) and max_memory_mb > 0):
+            raise ValueError(f"max_memory_mb must be a positive number of MB, got {max_memory_mb!r}")
+        self.theta_discretization = n = int(theta_discretization)
+        self.bins_per_radian = n / (2.0 * math.pi)
+        self.max_memory_mb = float(max_memory_mb)
+        self._cells_bytes = cell_table.CellTable.bytes_needed(grid, n)
+        fits = self._cells_bytes <= self.max_memory_mb * 1e6
+        key = f"lookup_v{LOOKUP_FORMAT_VERSION}_{grid.digest}_{n}"
+        self.cache_path = lookup_cache_dir() / (f"{key}_{self.max_range:g}m_cells.npy" if fits else f"{key}_lanes.npz")
+        self.table: cell_table.CellTable | lane_table.LaneTable
+        cached = self._load_cached(fits) if cache else None
+        self.loaded_from_cache = cached is not None
+        started = time.perf_counter()
+        self.table = cached if cached is not None else self._build(fits)
+        self.build_seconds = 0.0 if self.loaded_from_cache else time.perf_counter() - started
+        if cache and not self.loaded_from_cache:
+            self.save_to_cache()
 
     def save_to_cache(self) -> None:
-        """Write the table to :attr:`cache_path` atomically, so that the next start memory-maps it."""
-        _save_atomically(self.cache_path, np.asarray(self.table))
+        """Write the table to :attr:`cache_path` atomically, so that the next start reads it."""
+        _save_atomically(self.cache_path, self.table.save)
 
-    def _build(self) -> np.ndarray:
-        table = np.empty((self._free_cells.shape[0], self.theta_discretization), dtype=np.uint16)
-        cells_per_quantum = self.grid.resolution / self.quantum
-        _build_lookup_table(
-            np.ascontiguousarray(self.grid.blocked),
-            self._free_cells,
-            self.theta_discretization,
-            self.max_cells,
-            cells_per_quantum,
-            table,
-        )
-        return table
+    def _build(self, cells_fit: bool) -> cell_table.CellTable | lane_table.LaneTable:
+        if cells_fit:
+            return cell_table.CellTable.build(self.grid, self.theta_discretization, self.max_range)
+        counts = lane_table.LaneTable.count_runs(self.grid, self.theta_discretization)
+        self._check_lanes_fit(lane_table.LaneTable.bytes_needed(self.grid, counts))
+        return lane_table.LaneTable.build(self.grid, self.theta_discretization, self.max_range, counts)
 
-    def _load_cached(self) -> np.ndarray | None:
+    def _load_cached(self, cells_fit: bool) -> cell_table.CellTable | lane_table.LaneTable | None:
         if not self.cache_path.is_file():
             return None
-        try:
-            table = np.load(self.cache_path, mmap_mode="r")
-        except (OSError, ValueError):
-            return None
-        if table.dtype != np.uint16 or table.shape != (self._free_cells.shape[0], self.theta_discretization):
-            return None
-        self.loaded_from_cache = True
-        return table
+        n = self.theta_discretization
+        if cells_fit:
+            return cell_table.CellTable.load(self.cache_path, self.grid, n, self.max_range)
+        lanes = lane_table.LaneTable.load(self.cache_path, self.grid, n, self.max_range)
+        if lanes is not None:
+            self._check_lanes_fit(lanes.nbytes)
+        return lanes
+
+    def _check_lanes_fit(self, lane_bytes: int) -> None:
+        if lane_bytes > self.max_memory_mb * 1e6:
+            raise ValueError(
+                f"{self.grid.name}: the lookup table at {self.theta_discretization} headings needs "
+                f"{self._cells_bytes / 1e6:.1f} MB as rows per free cell and {lane_bytes / 1e6:.1f} MB as lanes, "
+                f"more than the {self.max_memory_mb:g} MB allowed; raise lookup_max_memory (the lookup method's "
+                "max_memory_mb) or use range_method ray_marching"
+            )
 
     def _cast(self, grid_poses: np.ndarray, angles: np.ndarray, out: np.ndarray) -> None:
-        beam_bins = self.beam_bins(angles)
-        _ranges_lookup(self.table, self.free_index, grid_poses, beam_bins, self.bins_per_radian, self.quantum, out)
+        self.table.cast(grid_poses, self.beam_bins(angles), self.bins_per_radian, out)
 
     def beam_bins(self, angles: npt.ArrayLike) -> np.ndarray:
         """Beam angles ``(B,)`` in units of table bins, wrapped to ``[-n, n)`` for :func:`lookup_column`."""
@@ -420,7 +475,7 @@ class LookupRangeMethod(RangeMethod):
 
     @property
     def nbytes(self) -> int:
-        return self.table.nbytes + self.free_index.nbytes
+        return self.table.nbytes
 
 
 def lookup_cache_dir() -> Path:
@@ -430,24 +485,28 @@ def lookup_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "racelab"
 
 
-def _save_atomically(path: Path, array: np.ndarray) -> None:
-    """Write ``array`` as ``.npy`` to a temporary file beside ``path`` and rename it, so readers never see a part."""
+def _save_atomically(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """Call ``write`` on a temporary file beside ``path`` and rename it to ``path``, so readers never see a part."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            np.save(f, array)
+            write(f)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
+# The lookup's two layouts build on the kernels above; importing the modules (not their names) here lets either
+# side be imported first.
+from localization import cell_table, lane_table  # noqa: E402
+
 RANGE_METHODS_BY_NAME: dict[str, type[RangeMethod]] = {
-    cls.name: cls for cls in (ExactRangeMethod, RayMarchingRangeMethod, LookupRangeMethod)
+    cls.name: cls for cls in (ExactRangeMethod, RayMarchingRangeMethod, LookupRangeMethod, ScanSimulator2DRangeMethod)
 }
 RANGE_METHODS = tuple(RANGE_METHODS_BY_NAME)
-"""The range methods' names, the reference first: ``("exact", "ray_marching", "lookup")``."""
+"""The range methods' names, the reference first: ``("exact", "ray_marching", "lookup", "scan_simulator_2d")``."""
 
 
 def range_method(grid: OccupancyGrid, name: str, max_range: float = 10.0, **options: Any) -> RangeMethod:
@@ -456,11 +515,12 @@ def range_method(grid: OccupancyGrid, name: str, max_range: float = 10.0, **opti
     Parameters
     ----------
     grid : OccupancyGrid
-    name : {"exact", "ray_marching", "lookup"}
+    name : {"exact", "ray_marching", "lookup", "scan_simulator_2d"}
     max_range : float
         Range cap, metres.
     **options
-        Method options (``lookup``: ``theta_discretization``, ``cache``).
+        Method options (``lookup``: ``theta_discretization``, ``cache``, ``max_memory_mb``; ``scan_simulator_2d``:
+        ``theta_discretization``, ``epsilon``).
 
     Returns
     -------

@@ -1,7 +1,7 @@
 """The 4-part beam sensor model of the RSS localization lab, with its precomputed table.
 
-For a beam whose expected range is ``d`` and measured range ``z`` (both in pixels: metres divided by
-``resolution * lidar_scale_to_map_scale``, clipped to ``[0, z_max]`` and rounded), the likelihood is the mixture
+For a beam whose expected range is ``d`` and measured range ``z`` (both in table pixels, clipped to ``[0, z_max]``
+and rounded), the likelihood is the mixture
 
     p(z | d) = alpha_hit p_hit + alpha_short p_short + alpha_max p_max + alpha_rand p_rand
 
@@ -10,6 +10,14 @@ with ``p_hit`` a Gaussian around ``d`` (``sigma_hit`` pixels) normalised over ``
 ``p_rand = 1 / z_max``. The mixed table is normalised per column, ``sensor_model_table[z, d]``. A scan's
 likelihood at a particle is the product over beams raised to ``squash_exponent`` (1 / 2.2), computed as a sum of
 logs so that any number of beams stays finite.
+
+A table pixel is ``max_range / z_max`` metres of the lidar's (``z_max = table_width - 1``), so the table spans
+the lidar's range whatever the map's resolution: measured ranges are divided by it, and ray-cast ranges, in map
+metres, are first multiplied by ``lidar_scale_to_map_scale`` (lidar metres per map metre). Rays are cast no
+farther than ``max_range`` and a return at or beyond it is a max-range return (``z = z_max``). The lab's pixel
+was ``resolution * lidar_scale_to_map_scale``, which is the same pixel for the lab's 10 m on a 0.05 m map at scale
+1. ``sigma_hit`` is in these pixels: 8 px is 0.4 m at 10 m; at 30 m it would be 1.2 m, so keep the metres with
+``sigma_hit = 8 * 10 / max_range`` or keep the pixel with ``table_width = max_range / 0.05 + 1``.
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ import numba
 import numpy as np
 
 from localization import raycast
+from localization.cell_table import CellTable
+from localization.lane_table import lane_range, start_is_free
 from localization.map import OccupancyGrid
 from localization.raycast import LookupRangeMethod, heading_bins, lookup_column, lookup_row
 from localization.settings import check_settings, setting
@@ -38,7 +48,7 @@ def _expected_px(range_m: float, inv_px: float, z_max: int) -> int:
 
 
 @numba.njit(cache=True, parallel=True)
-def _log_likelihood_lookup(
+def _log_likelihood_cells(
     table: np.ndarray,
     free_index: np.ndarray,
     grid_poses: np.ndarray,
@@ -50,7 +60,7 @@ def _log_likelihood_lookup(
     inv_px: float,
     out: np.ndarray,
 ) -> None:
-    """Fused ray lookup and table scoring: the sum over beams of ``log p(z | d)`` for each pose."""
+    """Fused ray lookup in a :class:`CellTable` and table scoring: the sum over beams of ``log p(z | d)``."""
     n_bins = table.shape[1]
     z_max = log_table.shape[0] - 1
     for p in numba.prange(grid_poses.shape[0]):
@@ -64,6 +74,41 @@ def _log_likelihood_lookup(
             d = 0
             if row >= 0:
                 d = _expected_px(table[row, lookup_column(base, beam_bins[b], n_bins)] * quantum, inv_px, z_max)
+            total += log_table[z, d]
+        out[p] = total
+
+
+@numba.njit(cache=True, parallel=True)
+def _log_likelihood_lanes(
+    lanes: tuple,
+    blocked: np.ndarray,
+    grid_poses: np.ndarray,
+    beam_bins: np.ndarray,
+    bins_per_radian: float,
+    n_bins: int,
+    max_cells: float,
+    resolution: float,
+    z_px: np.ndarray,
+    log_table: np.ndarray,
+    inv_px: float,
+    out: np.ndarray,
+) -> None:
+    """Fused ray lookup in a :class:`~localization.lane_table.LaneTable` and table scoring, per pose."""
+    z_max = log_table.shape[0] - 1
+    for p in numba.prange(grid_poses.shape[0]):
+        gx = grid_poses[p, 0]
+        gy = grid_poses[p, 1]
+        free = start_is_free(blocked, gx, gy)
+        base = heading_bins(grid_poses[p, 2], bins_per_radian, n_bins)
+        total = 0.0
+        for b in range(beam_bins.shape[0]):
+            z = z_px[b]
+            if z == DROPPED_BEAM:
+                continue
+            d = 0
+            if free:
+                cells = min(lane_range(lanes, gx, gy, lookup_column(base, beam_bins[b], n_bins)), max_cells)
+                d = _expected_px(cells * resolution, inv_px, z_max)
             total += log_table[z, d]
         out[p] = total
 
@@ -118,26 +163,51 @@ def _log_likelihood_ranges(
 class SensorConfig:
     """The beam model's settings and how a scan is read: the lab's names and defaults, one source for each.
 
-    Distances the table works in are pixels: metres divided by ``resolution * lidar_scale_to_map_scale``.
+    Distances the table works in are pixels of ``max_range / (table_width - 1)`` lidar metres.
     """
 
     num_beams_per_particle: int = setting(
         100, "lidar beams scored per particle, spread evenly over the field of view", "beams", minimum=1
     )
     scan_field_of_view: float = setting(4.71, "field of view the scored beams are spread over", "rad", above=0.0)
-    scan_theta_discretization: int = setting(500, "heading bins of the lookup range method", "bins", minimum=1)
-    lidar_scale_to_map_scale: float = setting(1.0, "lidar metres per map metre", above=0.0)
+    scan_theta_discretization: int = setting(
+        500, "heading bins of the lookup and scan_simulator_2d range methods", "bins", minimum=1
+    )
+    lidar_scale_to_map_scale: float = setting(
+        1.0, "lidar metres per map metre: ray-cast ranges are multiplied by it before scoring", above=0.0
+    )
     lidar_offset_x: float = setting(
         0.0, "lidar mounting offset ahead of the particle frame; 0 treats particles as lidar poses (the lab)", "m"
     )
+    max_range: float = setting(
+        10.0,
+        "longest range of the lidar: rays are cast no farther, longer returns are max-range returns, and a table "
+        "pixel is max_range / (table_width - 1); 10 for the RSS car's UST-10LX, 30 for the UST-30LX of F1TENTH "
+        "cars, 80 for the SICK lasers of the CARMEN logs",
+        "m",
+        above=0.0,
+    )
     range_method: str = setting(
         "lookup", f"ray casting method: {', '.join(raycast.RANGE_METHODS)}", choices=raycast.RANGE_METHODS
+    )
+    lookup_max_memory: float = setting(
+        raycast.DEFAULT_LOOKUP_MAX_MEMORY_MB,
+        "most memory of the lookup method's table: a map whose row of ranges per free cell would take more stores "
+        "the free runs of heading lanes instead (CDDT, slower); one too large for those too is an error",
+        "MB",
+        above=0.0,
     )
     alpha_hit: float = setting(0.74, "mixture weight of the Gaussian hit", minimum=0.0)
     alpha_short: float = setting(0.07, "mixture weight of short returns", minimum=0.0)
     alpha_max: float = setting(0.07, "mixture weight of max-range returns", minimum=0.0)
     alpha_rand: float = setting(0.12, "mixture weight of uniform random returns", minimum=0.0)
-    sigma_hit: float = setting(8.0, "standard deviation of the hit Gaussian, in table pixels", "px", above=0.0)
+    sigma_hit: float = setting(
+        8.0,
+        "standard deviation of the hit Gaussian, in table pixels (max_range / (table_width - 1): 8 px is 0.4 m at "
+        "10 m, 1.2 m at 30 m)",
+        "px",
+        above=0.0,
+    )
     table_width: int = setting(201, "sensor model table side; z_max = table_width - 1", "px", minimum=2)
     squash_exponent: float = setting(1.0 / 2.2, "power applied to the product of beam likelihoods", above=0.0)
     invalid_ranges: str = setting(
@@ -171,10 +241,13 @@ class SensorModel:
     config : SensorConfig
     z_max : int
         Largest table row and column, pixels.
-    pixel_m : float
-        Metres per table pixel.
     max_range : float
-        ``z_max * pixel_m``, metres: rays are cast no farther.
+        The lidar's range, metres: measured ranges at or beyond it are max-range returns.
+    pixel_m : float
+        Lidar metres per table pixel, ``max_range / z_max``.
+    map_pixel_m : float
+        Map metres per table pixel, ``pixel_m / lidar_scale_to_map_scale``; rays are cast no farther than
+        ``z_max * map_pixel_m``.
     beam_angles : ndarray, shape (num_beams_per_particle,)
         The beams' angles relative to the lidar when a scan comes already downsampled, radians.
 
@@ -192,12 +265,17 @@ class SensorModel:
         self.grid = grid
         self.z_max = config.table_width - 1
         self.squash_exponent = config.squash_exponent
-        self.pixel_m = grid.resolution * config.lidar_scale_to_map_scale
-        self.max_range = self.z_max * self.pixel_m
+        self.max_range = config.max_range
+        self.pixel_m = config.max_range / self.z_max
+        self.map_pixel_m = self.pixel_m / config.lidar_scale_to_map_scale
         half = config.scan_field_of_view / 2
         self.beam_angles = np.linspace(-half, half, config.num_beams_per_particle)
-        options = {"theta_discretization": config.scan_theta_discretization} if config.range_method == "lookup" else {}
-        self.range_method = raycast.range_method(grid, config.range_method, max_range=self.max_range, **options)
+        binned = config.range_method in ("lookup", "scan_simulator_2d")  # the methods that bin headings
+        options: dict[str, Any] = {"theta_discretization": config.scan_theta_discretization} if binned else {}
+        if config.range_method == "lookup":
+            options["max_memory_mb"] = config.lookup_max_memory
+        cast_range = config.max_range / config.lidar_scale_to_map_scale
+        self.range_method = raycast.range_method(grid, config.range_method, max_range=cast_range, **options)
         self.sensor_model_table: np.ndarray | None = None
         self._bins_cache: tuple[np.ndarray | None, np.ndarray] = (None, np.zeros(0))
         self.precompute_sensor_model()
@@ -225,7 +303,8 @@ class SensorModel:
     def measured_pixels(self, observation: np.ndarray) -> np.ndarray:
         """Measured ranges ``(B,)`` in metres to table rows ``(B,)`` int64; invalid beams per ``invalid_ranges``.
 
-        Invalid beams (NaN, infinite, negative, below ``range_min``) become ``z_max`` or ``-1`` (dropped).
+        Ranges of ``max_range`` or more become ``z_max``, max-range returns; invalid beams (NaN, infinite,
+        negative, below ``range_min``) become ``z_max`` or ``-1`` (dropped).
         """
         observation = np.asarray(observation, dtype=float).reshape(-1)
         invalid = self.z_max if self.config.invalid_ranges == "max" else DROPPED_BEAM
@@ -267,7 +346,7 @@ class SensorModel:
         if observation.shape != angles.shape:
             raise ValueError(f"observation has shape {observation.shape} but there are {angles.shape[0]} beam angles")
         z_px = self.measured_pixels(observation)
-        inv_px = 1.0 / self.pixel_m
+        inv_px = 1.0 / self.map_pixel_m
         method = self.range_method
         if isinstance(method, LookupRangeMethod):
             grid = self.grid
@@ -276,18 +355,36 @@ class SensorModel:
                 particles, self.config.lidar_offset_x, grid.origin, grid.cos_yaw, grid.sin_yaw, grid.resolution
             )
             out = np.empty(grid_poses.shape[0])
-            _log_likelihood_lookup(
-                method.table,
-                method.free_index,
-                grid_poses,
-                self._beam_bins(method, angles),
-                method.bins_per_radian,
-                method.quantum,
-                z_px,
-                self._log_table,
-                inv_px,
-                out,
-            )
+            table = method.table
+            beam_bins = self._beam_bins(method, angles)
+            if isinstance(table, CellTable):
+                _log_likelihood_cells(
+                    table.rows,
+                    table.free_index,
+                    grid_poses,
+                    beam_bins,
+                    method.bins_per_radian,
+                    table.quantum,
+                    z_px,
+                    self._log_table,
+                    inv_px,
+                    out,
+                )
+            else:
+                _log_likelihood_lanes(
+                    table.arrays,
+                    table.blocked,
+                    grid_poses,
+                    beam_bins,
+                    method.bins_per_radian,
+                    method.theta_discretization,
+                    method.max_cells,
+                    grid.resolution,
+                    z_px,
+                    self._log_table,
+                    inv_px,
+                    out,
+                )
         else:
             lidar = self.lidar_poses(particles)
             out = np.empty(lidar.shape[0])

@@ -12,8 +12,10 @@ import numpy as np
 
 from localization.bench.filter_bench import bench_filter, startup_seconds
 from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
+from localization.bench.synthetic_map import maze_map
 from localization.bench.table import format_table
 from localization.map import MapNotFoundError, OccupancyGrid, load_map
+from localization.raycast import DEFAULT_LOOKUP_MAX_MEMORY_MB
 
 BENCHES = ("raycast", "filter")
 
@@ -23,19 +25,29 @@ def print_raycast(grid: OccupancyGrid, args: argparse.Namespace) -> None:
         f"\nRay casting: {args.poses} random free poses x {BEAMS} beams over {FIELD_OF_VIEW_RAD} rad, "
         f"max range {MAX_RANGE_M} m"
     )
-    rows = bench_raycast(grid, np.random.default_rng(args.seed), num_poses=args.poses)
+    rows = bench_raycast(
+        grid, np.random.default_rng(args.seed), num_poses=args.poses, lookup_max_memory=args.lookup_max_memory
+    )
     print(
         format_table(
             rows,
             [
                 ("method", "method", "s"),
+                ("layout", "layout", "s"),
                 ("build_s", "build s", ".2f"),
+                ("build_peak_mb", "build peak MB", ".0f"),
                 ("cached_start_s", "cached start s", ".2f"),
                 ("memory_mb", "memory MB", ".1f"),
+                ("p99_error_cells", "p99 error cells", ".2f"),
+                ("max_error_cells", "max error cells", ".1f"),
                 ("mrays_per_s_1t", "Mrays/s 1 thread", ".1f"),
                 ("mrays_per_s_2t", "Mrays/s 2 threads", ".1f"),
             ],
         )
+    )
+    print(
+        f"lookup memory cap {args.lookup_max_memory:g} MB (--lookup-max-memory); errors against exact; each built "
+        "in a fresh process, build peak: the rise of its peak RSS"
     )
     fastest = max(rows, key=lambda r: r["mrays_per_s_2t"])
     marching = next(r for r in rows if r["method"] == "ray_marching")
@@ -50,7 +62,7 @@ def print_filter(grid: OccupancyGrid, args: argparse.Namespace) -> None:
         f"\nFull update (predict + update with resampling + estimate), {numba.get_num_threads()} threads, "
         "1081-beam scan, 100 beams scored"
     )
-    rows = bench_filter(grid, seed=args.seed)
+    rows = bench_filter(grid, seed=args.seed, lookup_max_memory=args.lookup_max_memory)
     print(
         format_table(
             rows,
@@ -69,19 +81,34 @@ def print_filter(grid: OccupancyGrid, args: argparse.Namespace) -> None:
     for n in sorted({r["particles"] for r in rows}):
         ratio = by_key[("plain", n)]["spread_ms"] / by_key[("lookup", n)]["spread_ms"]
         print(f"lookup vs the plain way at {n} particles (spread): {ratio:.1f}x faster")
-    print(f"startup (second start, map + lookup cache + numba cache + first update): {startup_seconds(args.map):.2f} s")
+    startup = startup_seconds(args.map, args.synthetic_size, args.lookup_max_memory)
+    print(f"startup (second start, map + lookup cache + numba cache + first update): {startup:.2f} s")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m localization.bench", description=__doc__)
     parser.add_argument("--map", default="stata_basement", help="map name on the search path, or a YAML path")
+    parser.add_argument(
+        "--synthetic-size",
+        type=int,
+        default=0,
+        metavar="CELLS",
+        help="instead of --map, a maze of long corridors drawn in code, CELLS x CELLS at 0.05 m (e.g. 2000)",
+    )
+    parser.add_argument(
+        "--lookup-max-memory",
+        type=float,
+        default=DEFAULT_LOOKUP_MAX_MEMORY_MB,
+        metavar="MB",
+        help="memory cap of the lookup table, which picks its layout (default %(default)g)",
+    )
     parser.add_argument("--poses", type=int, default=10_000, help="random free poses per ray casting call")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", choices=BENCHES, help="run one benchmark only")
     args = parser.parse_args(argv)
     try:
-        grid = load_map(args.map)
-    except MapNotFoundError as exc:
+        grid = maze_map(args.synthetic_size) if args.synthetic_size else load_map(args.map)
+    except (MapNotFoundError, ValueError) as exc:  # a bad map file, or a maze too small to draw
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"map {grid.name}: {grid.width} x {grid.height} cells, {int(grid.free.sum())} free, {grid.resolution} m")

@@ -23,7 +23,7 @@ import numpy as np
 
 from localization.map import OccupancyGrid
 from localization.particle_filter import ParticleFilter
-from localization.raycast import RANGE_METHODS, RayMarchingRangeMethod, range_method
+from localization.raycast import DEFAULT_LOOKUP_MAX_MEMORY_MB, RANGE_METHODS, RayMarchingRangeMethod, range_method
 from localization.sensor_model import SensorModel
 
 PARTICLE_COUNTS = (200, 1000, 4000, 10_000)
@@ -85,7 +85,7 @@ class PlainSensorModel(SensorModel):
             self.measured_pixels(observation),
             self._log_table,
             method.max_cells,
-            self.grid.resolution / self.pixel_m,
+            self.grid.resolution / self.map_pixel_m,
             out,
         )
         return out * self.squash_exponent
@@ -120,12 +120,17 @@ def _time_updates(
 
 
 def bench_filter(
-    grid: OccupancyGrid, seed: int = 0, counts: Iterable[int] = PARTICLE_COUNTS, min_seconds: float = 1.0
+    grid: OccupancyGrid,
+    seed: int = 0,
+    counts: Iterable[int] = PARTICLE_COUNTS,
+    min_seconds: float = 1.0,
+    lookup_max_memory: float = DEFAULT_LOOKUP_MAX_MEMORY_MB,
 ) -> list[dict[str, Any]]:
     """Median time of one full update for each range method, particle count and cloud, and the plain way.
 
     Two clouds: ``spread``, uniform over free space (global localisation, every particle in its own table row),
-    and ``tracking``, 0.1 m / 0.1 rad around the pose of the scan (the car's steady state).
+    and ``tracking``, 0.1 m / 0.1 rad around the pose of the scan (the car's steady state). The lookup method's
+    table takes the layout that ``lookup_max_memory`` (MB) allows.
 
     Returns
     -------
@@ -144,7 +149,7 @@ def bench_filter(
             if name == "plain":
                 pf = ParticleFilter(grid, n, rng=rng, sensor_model=PlainSensorModel(grid))
             else:
-                pf = ParticleFilter(grid, n, rng=rng, range_method=name)
+                pf = ParticleFilter(grid, n, rng=rng, range_method=name, lookup_max_memory=lookup_max_memory)
             pf.initialize_global()
             clouds = {"spread": pf.particles}
             pf.initialize(pose)
@@ -164,10 +169,11 @@ STARTUP_SCRIPT = """
 import sys, time
 started = time.perf_counter()
 import numpy as np
+from localization.bench.synthetic_map import maze_map
 from localization.map import load_map
 from localization.particle_filter import ParticleFilter
-grid = load_map(sys.argv[1])
-pf = ParticleFilter(grid, 4000, rng=np.random.default_rng(0))
+grid = maze_map(int(sys.argv[2])) if int(sys.argv[2]) else load_map(sys.argv[1])
+pf = ParticleFilter(grid, 4000, rng=np.random.default_rng(0), lookup_max_memory=float(sys.argv[3]))
 pf.initialize_global()
 pf.predict([0.05, 0.0, 0.0])
 angles = np.linspace(-2.35, 2.35, 1081)
@@ -176,9 +182,14 @@ print(time.perf_counter() - started)
 """
 
 
-def startup_seconds(map_name: str | Path) -> float:
-    """Seconds from a fresh interpreter to the first finished update (map load, table cache, numba cache)."""
-    out = subprocess.run(
-        [sys.executable, "-c", STARTUP_SCRIPT, str(map_name)], capture_output=True, text=True, check=True
-    )
+def startup_seconds(
+    map_name: str | Path, synthetic_size: int = 0, lookup_max_memory: float = DEFAULT_LOOKUP_MAX_MEMORY_MB
+) -> float:
+    """Seconds from a fresh interpreter to the first finished update (map load, table cache, numba cache).
+
+    The map is ``map_name``, or the :func:`~localization.bench.synthetic_map.maze_map` of ``synthetic_size``
+    cells a side when that is not 0.
+    """
+    arguments = [str(map_name), str(synthetic_size), str(lookup_max_memory)]
+    out = subprocess.run([sys.executable, "-c", STARTUP_SCRIPT, *arguments], capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])

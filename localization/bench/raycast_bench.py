@@ -1,18 +1,28 @@
-"""Ray casting benchmark: build time, memory and millions of rays per second of each range method."""
+"""Ray casting benchmark: build time and memory, error against ``exact`` and millions of rays per second of each range
+method."""
 
 from __future__ import annotations
 
+import concurrent.futures
+import multiprocessing
+import resource
 import time
 from collections.abc import Iterable
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any
 
 import numba
 import numpy as np
 
-from localization.raycast import RANGE_METHODS, LookupRangeMethod, RangeMethod, range_method
-
-if TYPE_CHECKING:
-    from localization.map import OccupancyGrid
+from localization.cell_table import CellTable
+from localization.lane_table import LaneTable
+from localization.map import OccupancyGrid
+from localization.raycast import (
+    DEFAULT_LOOKUP_MAX_MEMORY_MB,
+    RANGE_METHODS,
+    LookupRangeMethod,
+    RangeMethod,
+    range_method,
+)
 
 BEAMS = 100
 FIELD_OF_VIEW_RAD = 4.71
@@ -31,30 +41,59 @@ def _rays_per_second(method: RangeMethod, poses: np.ndarray, angles: np.ndarray,
 
 
 def bench_raycast(
-    grid: OccupancyGrid, rng: np.random.Generator, num_poses: int = 10_000, threads: Iterable[int] = (1, 2)
+    grid: OccupancyGrid,
+    rng: np.random.Generator,
+    num_poses: int = 10_000,
+    threads: Iterable[int] = (1, 2),
+    lookup_max_memory: float = DEFAULT_LOOKUP_MAX_MEMORY_MB,
 ) -> list[dict[str, Any]]:
     """Measure each range method on ``grid``.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    rng : numpy.random.Generator
+        Draws the poses.
+    num_poses : int
+        Random free poses per call, each with :data:`BEAMS` beams.
+    threads : iterable of int
+        numba thread counts to time.
+    lookup_max_memory : float
+        The lookup method's memory cap, MB; it picks the table's layout.
 
     Returns
     -------
     list of dict
-        One row per method: ``method``, ``build_s`` (construction, table build included when not cached),
-        ``cached_start_s`` (a second construction), ``memory_mb``, and ``mrays_per_s_<k>t`` per thread count.
+        One row per method: ``method``, ``layout`` (the lookup table's), ``build_s`` (construction in a fresh
+        process, the lookup table built from scratch), ``build_peak_mb`` (how much that process's peak RSS rose
+        meanwhile), ``cached_start_s`` (a construction from the lookup cache), ``memory_mb``,
+        ``p99_error_cells`` and ``max_error_cells`` (against ``exact``, in cells) and ``mrays_per_s_<k>t`` per
+        thread count.
     """
     poses = grid.sample_free_poses(num_poses, rng)
     angles = np.linspace(-FIELD_OF_VIEW_RAD / 2, FIELD_OF_VIEW_RAD / 2, BEAMS)
     rows: list[dict[str, Any]] = []
+    reference = range_method(grid, "exact", max_range=MAX_RANGE_M).ranges(poses, angles)
     for name in RANGE_METHODS:
-        options = {"cache": False} if name == "lookup" else {}
+        options: dict[str, Any] = {"max_memory_mb": lookup_max_memory} if name == "lookup" else {}
+        # A fresh process builds it (and writes the lookup cache), so that its peak memory is its own.
+        spawn = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
+            build_s, build_peak_mb = pool.submit(_build, grid, name, options).result()
         started = time.perf_counter()
         method = range_method(grid, name, max_range=MAX_RANGE_M, **options)
-        build_s = time.perf_counter() - started
-        row: dict[str, Any] = {"method": name, "build_s": build_s, "memory_mb": method.nbytes / 1e6}
-        if name == "lookup":
-            cast(LookupRangeMethod, method).save_to_cache()
-            started = time.perf_counter()
-            method = range_method(grid, name, max_range=MAX_RANGE_M)
+        row: dict[str, Any] = {
+            "method": name,
+            "build_s": build_s,
+            "build_peak_mb": build_peak_mb,
+            "memory_mb": method.nbytes / 1e6,
+        }
+        if isinstance(method, LookupRangeMethod):
+            row["layout"] = method.table.kind
             row["cached_start_s"] = time.perf_counter() - started
+        error_cells = np.abs(method.ranges(poses, angles) - reference) / grid.resolution
+        row["p99_error_cells"] = float(np.percentile(error_cells, 99))
+        row["max_error_cells"] = float(error_cells.max())
         default_threads = numba.get_num_threads()
         # numba.config sets its NUMBA_* attributes at import time, which mypy cannot see.
         max_threads = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
@@ -66,3 +105,34 @@ def bench_raycast(
             numba.set_num_threads(default_threads)
         rows.append(row)
     return rows
+
+
+def _build(grid: OccupancyGrid, name: str, options: dict[str, Any]) -> tuple[float, float]:
+    """Build range method ``name`` (a lookup table from scratch, then cached): seconds, and how much the process's
+    peak resident memory rose meanwhile, MB of 1e6 bytes."""
+    room = np.pad(np.zeros((8, 8), dtype=bool), 1, constant_values=True)
+    tiny = OccupancyGrid(room, np.ones_like(room), 0.1, [0.0, 0.0, 0.0])
+    if name == "lookup":  # load numba's compiled kernels first, on a tiny map and without caching its table
+        CellTable.build(tiny, 8, 1.0)
+        LaneTable.build(tiny, 8, 1.0)
+    else:
+        range_method(tiny, name, max_range=1.0)
+    before = _peak_rss_bytes()
+    started = time.perf_counter()
+    fresh = {"cache": False} if name == "lookup" else {}
+    method = range_method(grid, name, max_range=MAX_RANGE_M, **fresh, **options)
+    seconds = time.perf_counter() - started
+    if isinstance(method, LookupRangeMethod):
+        method.save_to_cache()
+    return seconds, (_peak_rss_bytes() - before) / 1e6
+
+
+def _peak_rss_bytes() -> int:
+    """This process's peak resident memory: Linux's VmHWM, which starts afresh in a new process, unlike
+    ``ru_maxrss``, which a spawned process inherits from its parent; ``ru_maxrss`` where there is no /proc."""
+    try:
+        with open("/proc/self/status") as status:
+            line = next(line for line in status if line.startswith("VmHWM:"))
+        return int(line.split()[1]) * 1024
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024

@@ -26,7 +26,7 @@ def stata_lookup(stata_map):
 
 @pytest.mark.parametrize("name", RANGE_METHODS)
 @pytest.mark.parametrize("origin_yaw", [0.0, np.pi / 2, 3.14])
-def test_centre_of_a_10m_box_sees_every_wall_at_5m(name, origin_yaw, private_lookup_cache):
+def test_centre_of_a_10m_box_sees_the_centres_of_its_wall_cells(name, origin_yaw, private_lookup_cache):
     grid = box_room(10.0, origin_yaw=origin_yaw)
     options = {"theta_discretization": 40} if name == "lookup" else {}  # bins 9 degrees apart: quick to build
     method = range_method(grid, name, max_range=8.0, **options)
@@ -34,9 +34,14 @@ def test_centre_of_a_10m_box_sees_every_wall_at_5m(name, origin_yaw, private_loo
     poses = np.array([[0.0, 0.0, origin_yaw], [0.0, 0.0, origin_yaw + 0.3]])
     ranges = method.ranges(poses, AXIS_ANGLES)
     assert ranges.shape == (2, 4)
-    assert np.all(np.abs(ranges[0] - 5.0) <= grid.resolution)
-    # 0.3 rad off the axes every beam hits its wall at 5 / cos(0.3).
-    assert np.all(np.abs(ranges[1] - 5.0 / np.cos(0.3)) <= 2 * grid.resolution)
+    # A beam enters the one-cell walls 5 m away and reaches half a cell further: the wall cells' centres. The
+    # lookup and the lab's simulator start from the cell centre (this pose is a cell corner) and bin headings.
+    half_cell = grid.resolution / 2
+    binned = name in ("lookup", "scan_simulator_2d")
+    np.testing.assert_allclose(ranges[0], 5.0 + half_cell, rtol=0, atol=grid.resolution if binned else 1e-9)
+    # 0.3 rad off the axes every beam enters its wall at 5 / cos(0.3).
+    expected = 5.0 / np.cos(0.3) + half_cell
+    np.testing.assert_allclose(ranges[1], expected, rtol=0, atol=2 * grid.resolution if binned else 1e-9)
 
 
 def corridor(length_m=8.0, width_m=2.0, resolution=0.05):
@@ -54,8 +59,9 @@ def test_rays_along_a_corridor_hit_where_the_geometry_says(name):
     x0, y0 = 0.5, 0.7
     angle = 0.2  # towards the far side wall at y = 2
     ranges = method.ranges([x0, y0, 0.0], [0.0, angle, -angle, np.pi])
-    expected = [8.0 - x0, (2.0 - y0) / np.sin(angle), y0 / np.sin(angle), x0]
-    np.testing.assert_allclose(ranges[0], expected, atol=1e-9)
+    # Where each beam enters a wall, plus half a cell along the beam.
+    expected = np.array([8.0 - x0, (2.0 - y0) / np.sin(angle), y0 / np.sin(angle), x0]) + grid.resolution / 2
+    np.testing.assert_allclose(ranges[0], expected, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", RANGE_METHODS)
@@ -67,14 +73,14 @@ def test_max_range_edges_and_blocked_starts(name, private_lookup_cache):
     poses = np.array(
         [
             [5.05, 5.05, 0.0],  # open space, far from everything
-            [9.55, 5.05, 0.0],  # 0.45 m from the map's right edge
+            [9.55, 5.05, 0.0],  # 0.45 m from the map's right edge: the outside counts as blocked
             [0.05, 0.05, 0.0],  # in the occupied cell
             [-1.0, 5.0, 0.0],  # off the map
         ]
     )
     ranges = method.ranges(poses, [0.0, np.pi / 2])
     assert ranges[0].tolist() == pytest.approx([3.0, 3.0], abs=1e-3)
-    assert ranges[1, 0] == pytest.approx(0.45, abs=0.1 if name == "lookup" else 1e-5)
+    assert ranges[1, 0] == pytest.approx(0.45 + 0.05, abs=0.1 if name == "lookup" else 1e-5)  # half a cell past
     assert ranges[1, 1] == pytest.approx(3.0, abs=1e-3)
     assert ranges[2].tolist() == [0.0, 0.0]
     assert ranges[3].tolist() == [0.0, 0.0]
@@ -87,17 +93,19 @@ def test_unknown_cells_block_rays_unless_told_otherwise():
     as_wall = OccupancyGrid(occupied, known, 0.1, [0.0, 0.0, 0.0])
     as_free = OccupancyGrid(occupied, known, 0.1, [0.0, 0.0, 0.0], unknown_is_occupied=False)
     pose = [0.55, 1.05, 0.0]
-    assert range_method(as_wall, "exact", 5.0).ranges(pose, [0.0])[0, 0] == pytest.approx(0.45)
-    assert range_method(as_free, "exact", 5.0).ranges(pose, [0.0])[0, 0] == pytest.approx(1.45)
+    # Half a cell past the first unknown cell, or past the map's edge.
+    assert range_method(as_wall, "exact", 5.0).ranges(pose, [0.0])[0, 0] == pytest.approx(0.45 + 0.05)
+    assert range_method(as_free, "exact", 5.0).ranges(pose, [0.0])[0, 0] == pytest.approx(1.45 + 0.05)
 
 
-def test_ray_marching_matches_exact_within_a_cell_on_stata(stata_map):
+def test_ray_marching_matches_exact_on_stata(stata_map):
+    """Marching finds the same first blocked cell and measures from where the ray enters it, as exact does."""
     rng = np.random.default_rng(7)
     poses = stata_map.sample_free_poses(3000, rng)
     angles = np.linspace(-2.355, 2.355, 100)
     exact = range_method(stata_map, "exact").ranges(poses, angles)
     marching = range_method(stata_map, "ray_marching").ranges(poses, angles)
-    assert np.max(np.abs(marching - exact)) <= stata_map.resolution
+    np.testing.assert_allclose(marching, exact, rtol=0, atol=1e-6)  # 4e-8 m measured
 
 
 def test_lookup_is_exact_at_cell_centres_and_bin_headings_on_stata(stata_map, stata_lookup):
@@ -110,7 +118,7 @@ def test_lookup_is_exact_at_cell_centres_and_bin_headings_on_stata(stata_map, st
     snapped = np.column_stack([centres, headings])
     angles = np.arange(-60, 61) * bin_width  # whole bins, so every beam lands on a bin heading
     exact = range_method(stata_map, "exact").ranges(snapped, angles)
-    np.testing.assert_allclose(lookup.ranges(snapped, angles), exact, atol=lookup.quantum, rtol=0)
+    np.testing.assert_allclose(lookup.ranges(snapped, angles), exact, atol=lookup.table.quantum, rtol=0)
 
 
 def test_lookup_error_on_stata_is_the_discretization_error(stata_map, stata_lookup):
@@ -122,7 +130,7 @@ def test_lookup_error_on_stata_is_the_discretization_error(stata_map, stata_look
     exact = range_method(stata_map, "exact").ranges(poses, angles)
     error = np.abs(lookup.ranges(poses, angles) - exact)
     # Snapping moves the ray start by up to half a cell diagonal and its heading by half a bin.
-    bound = stata_map.resolution * np.sqrt(0.5) + exact * (np.pi / 500) + lookup.quantum
+    bound = stata_map.resolution * np.sqrt(0.5) + exact * (np.pi / 500) + lookup.table.quantum
     within = error <= bound
     assert np.median(error) <= stata_map.resolution / 2
     assert within.mean() >= 0.9
@@ -134,13 +142,13 @@ def test_lookup_table_is_cached_on_disk_and_rebuilt_when_damaged(private_lookup_
     assert not first.loaded_from_cache and first.cache_path.is_file()
     second = LookupRangeMethod(grid, max_range=5.0, theta_discretization=64)
     assert second.loaded_from_cache
-    np.testing.assert_array_equal(np.asarray(second.table), first.table)
+    np.testing.assert_array_equal(np.asarray(second.table.rows), first.table.rows)
     other_bins = LookupRangeMethod(grid, max_range=5.0, theta_discretization=32)
     assert other_bins.cache_path != first.cache_path and not other_bins.loaded_from_cache
     first.cache_path.write_bytes(b"not a numpy file")
     rebuilt = LookupRangeMethod(grid, max_range=5.0, theta_discretization=64)
     assert not rebuilt.loaded_from_cache
-    np.testing.assert_array_equal(rebuilt.table, first.table)
+    np.testing.assert_array_equal(rebuilt.table.rows, first.table.rows)
 
 
 def test_bad_arguments_are_named(private_lookup_cache):
@@ -151,6 +159,10 @@ def test_bad_arguments_are_named(private_lookup_cache):
         range_method(grid, "exact", max_range=0.0)
     with pytest.raises(ValueError, match="theta_discretization"):
         range_method(grid, "lookup", theta_discretization=0)
+    with pytest.raises(ValueError, match="theta_discretization"):
+        range_method(grid, "scan_simulator_2d", theta_discretization=2.5)
+    with pytest.raises(ValueError, match="epsilon"):
+        range_method(grid, "scan_simulator_2d", epsilon=-0.01)
 
 
 @pytest.mark.parametrize("name", RANGE_METHODS)

@@ -7,6 +7,7 @@ import pytest
 from conftest import box_room
 
 from localization.geometry import compose
+from localization.map import OccupancyGrid
 from localization.sensor_model import SensorModel, _log_likelihood_ranges
 
 
@@ -103,11 +104,66 @@ def test_select_beams_spreads_evenly_over_the_field_of_view(room_model):
     assert narrow[0] == 0 and narrow[-1] == 200
 
 
-def test_lidar_scale_changes_the_pixel_size():
+@pytest.mark.parametrize("method", ["exact", "lookup"])
+def test_the_labs_case_scores_bit_for_bit_as_the_lab_did(method, tmp_path, monkeypatch):
+    """10 m on a 0.05 m map at scale 1: the lab's pixel (resolution * lidar_scale_to_map_scale), cast and scored."""
+    monkeypatch.setenv("LOCALIZATION_CACHE_DIR", str(tmp_path))
     grid = box_room(6.0)
-    assert SensorModel(grid, range_method="exact", lidar_scale_to_map_scale=2.0).max_range == pytest.approx(
-        200 * 0.05 * 2
-    )
+    model = SensorModel(grid, range_method=method, scan_theta_discretization=90)
+    lab_pixel = grid.resolution * 1.0
+    assert (model.pixel_m, model.map_pixel_m, model.max_range) == (lab_pixel, lab_pixel, 200 * lab_pixel)
+    assert model.range_method.max_range == 10.0
+    far = SensorModel(grid, range_method="exact", max_range=80.0)
+    np.testing.assert_array_equal(model.sensor_model_table, far.sensor_model_table)  # pixels, whatever the range
+    particles = np.array([[0.0, 0.0, 0.0], [1.0, -0.5, 0.4], [-2.2, 1.7, 2.9]])
+    observation = model.range_method.ranges(particles[:1], model.beam_angles)[0] + 0.07
+    observation[[3, 50, 97]] = [np.nan, 12.5, 9.99]  # an invalid beam, a return beyond the range, one just short
+    expected = model.range_method.ranges(particles, model.beam_angles)
+    log_table = model._log_table
+    by_hand = []
+    for ranges in expected:
+        total = 0.0  # summed in beam order, as the kernels do
+        for z, d in zip(observation, ranges, strict=True):
+            z_px = 200 if np.isnan(z) else min(int(np.floor(z / lab_pixel + 0.5)), 200)
+            total += float(log_table[z_px, min(int(d * (1.0 / lab_pixel) + 0.5), 200)])
+        by_hand.append(total * (1 / 2.2))
+    assert model.log_likelihood(particles, observation).tolist() == by_hand
+
+
+def test_an_80_m_lidar_scores_a_40_m_return_as_a_hit_not_a_max_range_return():
+    """A corridor 50 m long with a wall 40 m ahead: the SICK-like range sees it, the 10 m default does not."""
+    occupied = np.zeros((20, 520), dtype=bool)
+    occupied[[0, -1], :] = True
+    occupied[:, [0, 410]] = True  # the far wall's face is 40.0 m ahead of x = 1.0 m
+    grid = OccupancyGrid(occupied, np.ones_like(occupied), 0.1, [0.0, 0.0, 0.0], name="corridor")
+    pose = np.array([[1.0, 1.0, 0.0]])
+    sick = SensorModel(grid, range_method="exact", max_range=80.0, num_beams_per_particle=1)
+    lab = SensorModel(grid, range_method="exact", num_beams_per_particle=1)
+    assert sick.pixel_m == pytest.approx(0.4)
+    wall = sick.range_method.ranges(pose, [0.0])[0, 0]
+    assert 40.0 <= wall <= 40.1  # the exact method's convention: up to one cell past the face
+    assert lab.range_method.ranges(pose, [0.0])[0, 0] == 10.0  # rays are cast no farther than max_range
+    assert sick.measured_pixels(np.array([40.0, 79.9, 80.0, 300.0])).tolist() == [100, 200, 200, 200]
+    assert lab.measured_pixels(np.array([40.0])).tolist() == [200]
+    reading, beam = np.array([40.0]), np.array([0.0])
+    hit = sick.log_likelihood(pose, reading, beam)[0]
+    assert hit == float(sick._log_table[100, 100]) * sick.squash_exponent  # z = d = 100 px: the Gaussian's peak
+    # A hit tells poses apart: 4 m nearer the wall the reading is 10 px, 1.25 sigma_hit, off the expected range.
+    nearer = pose + np.array([4.0, 0.0, 0.0])
+    assert hit - sick.log_likelihood(nearer, reading, beam)[0] > 0.3
+    # A max-range return does not: both walls are beyond the 10 m lidar, whose poses score alike.
+    assert lab.log_likelihood(pose, reading, beam)[0] == lab.log_likelihood(nearer, reading, beam)[0]
+
+
+def test_lidar_scale_converts_ray_cast_ranges_to_lidar_metres():
+    """With 2 lidar metres per map metre a wall 2 map metres away reads 4 m: that reading scores as a hit."""
+    grid = box_room(10.0)
+    model = SensorModel(grid, range_method="exact", lidar_scale_to_map_scale=2.0, num_beams_per_particle=1)
+    assert (model.max_range, model.pixel_m, model.map_pixel_m) == (10.0, 0.05, 0.025)
+    assert model.range_method.max_range == 5.0  # map metres: the lidar's 10 m
+    pose = np.array([[3.0, 0.0, 0.0]])  # 2 m from the east wall's face
+    scores = {z: model.log_likelihood(pose, np.array([z]), np.array([0.0]))[0] for z in (2.0, 4.0, 4.1)}
+    assert scores[4.0] > scores[4.1] > scores[2.0]
 
 
 def test_fused_lookup_scoring_equals_scoring_the_lookup_ranges(stata_map):
@@ -115,6 +171,20 @@ def test_fused_lookup_scoring_equals_scoring_the_lookup_ranges(stata_map):
     rng = np.random.default_rng(3)
     particles = stata_map.sample_free_poses(2000, rng)
     observation = model.range_method.ranges([0.0, 0.0, 0.0], model.beam_angles)[0]
+    ranges = model.range_method.ranges(particles, model.beam_angles)
+    generic = np.empty(len(particles))
+    _log_likelihood_ranges(ranges, model.measured_pixels(observation), model._log_table, 1 / model.pixel_m, generic)
+    np.testing.assert_array_equal(model.log_likelihood(particles, observation), generic * model.squash_exponent)
+
+
+@pytest.mark.parametrize(("max_memory_mb", "layout"), [(100.0, "cells"), (1.0, "lanes")])
+def test_fused_scoring_equals_scoring_the_lookup_ranges_in_either_layout(max_memory_mb, layout, tmp_path, monkeypatch):
+    monkeypatch.setenv("LOCALIZATION_CACHE_DIR", str(tmp_path))
+    grid = box_room(6.0, origin_yaw=0.3)
+    model = SensorModel(grid, range_method="lookup", scan_theta_discretization=90, lookup_max_memory=max_memory_mb)
+    assert model.range_method.table.kind == layout
+    particles = np.vstack([grid.sample_free_poses(500, np.random.default_rng(4)), [[9.0, 9.0, 0.0]]])  # one off
+    observation = model.range_method.ranges([0.5, 0.2, 1.0], model.beam_angles)[0]
     ranges = model.range_method.ranges(particles, model.beam_angles)
     generic = np.empty(len(particles))
     _log_likelihood_ranges(ranges, model.measured_pixels(observation), model._log_table, 1 / model.pixel_m, generic)
