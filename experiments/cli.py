@@ -234,6 +234,17 @@ def _setting(item):
     return key.strip(), value
 
 
+def _seed(text):
+    """A seed: a non-negative integer (numpy's SeedSequence takes no negative one)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        seed = -1
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return seed
+
+
 def _initial(text):
     """``--initial``: ``reference``, ``global`` or ``x,y,yaw`` (m, m, rad)."""
     if text in ("reference", "global"):
@@ -324,7 +335,7 @@ def build_parser():
 
     run = commands.add_parser("run", parents=[common], help="run one scenario in closed loop and write its results")
     run.add_argument("scenario", help="scenario TOML file")
-    run.add_argument("--seed", type=int, help="the run's seed (default: the scenario's)")
+    run.add_argument("--seed", type=_seed, help="the run's seed (default: the scenario's)")
     run.add_argument("--out", help="write the run's files straight into this folder")
     run.add_argument("--map", help="use this map (name on the search path, or a YAML path) instead of the scenario's")
     run.add_argument("--figures", action="store_true", help="also draw the run's figures into OUT/figures")
@@ -347,7 +358,7 @@ def build_parser():
     record = commands.add_parser("record", parents=[common], help="run a scenario and write it as a ROS 2 bag")
     record.add_argument("scenario", help="scenario TOML file")
     record.add_argument("--bag", required=True, help="the bag folder to create")
-    record.add_argument("--seed", type=int, help="the run's seed (default: the scenario's)")
+    record.add_argument("--seed", type=_seed, help="the run's seed (default: the scenario's)")
     record.add_argument("--map", help="use this map instead of the scenario's")
     record.set_defaults(handler=command_record)
 
@@ -395,7 +406,7 @@ def build_parser():
         help="longest gap one odometry message is integrated over, s (default 0.5, the car's)",
     )
     replay.add_argument("--lidar-offset", type=float, help="lidar ahead of base_link, m (default: the bag's tf)")
-    replay.add_argument("--seed", type=int, default=0, help="seed of the filter's generator (default 0)")
+    replay.add_argument("--seed", type=_seed, default=0, help="seed of the filter's generator (default 0)")
     replay.add_argument("--out", help="write the run's files straight into this folder")
     replay.add_argument("--figures", action="store_true", help="also draw the figures")
     replay.set_defaults(handler=command_replay)
@@ -406,7 +417,7 @@ def build_parser():
     benchmark.add_argument("kind", choices=["real"], help="real: import and replay every robot log in FOLDER")
     benchmark.add_argument("folder", help="a folder of CARMEN logs (*.log, *.log.gz)")
     benchmark.add_argument("--out", help="results folder (default: results/benchmark_real)")
-    benchmark.add_argument("--seed", type=int, default=0, help="seed of the filter's generator (default 0)")
+    benchmark.add_argument("--seed", type=_seed, default=0, help="seed of the filter's generator (default 0)")
     benchmark.set_defaults(handler=command_benchmark)
 
     carmen = commands.add_parser(

@@ -123,6 +123,11 @@ def load_sweep(path):
     for key, values in grid.items():
         if not (isinstance(values, list) and values):
             raise ScenarioError(f"{path}: grid.{key}: expected a non-empty list of values, got {values!r}")
+        repeated = sorted({repr(v) for v in values if values.count(v) > 1})
+        if repeated:
+            raise ScenarioError(f"{path}: grid.{key}: expected distinct values, got {', '.join(repeated)} twice")
+    if len(set(seeds)) != len(seeds):
+        raise ScenarioError(f"{path}: seeds: expected distinct seeds, got {seeds}")
     base = read_toml(base_path)
     base = _base_table_with_defaults(base_path, base)
     for key, value in fixed.items():

@@ -222,6 +222,11 @@ class SensorConfig:
         alphas = (self.alpha_hit, self.alpha_short, self.alpha_max, self.alpha_rand)
         if sum(alphas) <= 0:
             raise ValueError(f"alpha_hit, alpha_short, alpha_max, alpha_rand: expected a positive sum, got {alphas}")
+        if not self.range_min < self.max_range:
+            raise ValueError(
+                f"range_min: expected less than max_range ({self.max_range} m): every beam would be invalid, got "
+                f"{self.range_min} m"
+            )
 
 
 class SensorModel:

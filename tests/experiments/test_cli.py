@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from experiments.cli import EXIT_OK, EXIT_USAGE, main
 from experiments.results import is_run_dir
 
@@ -37,6 +39,14 @@ def test_bad_input_exits_2_with_the_reason(write_scenario, tmp_path, capsys):
     assert "no map named 'atlantis'" in capsys.readouterr().err
     assert main(["figures", str(tmp_path)]) == EXIT_USAGE
     assert "neither a finished run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", ["-1", "two", "1.5"])
+def test_a_seed_that_is_not_a_non_negative_integer_is_a_usage_error(write_scenario, seed, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["run", str(write_scenario()), "--seed", seed, "--quiet"])
+    assert exit_info.value.code == EXIT_USAGE
+    assert f"--seed: expected a non-negative integer, got '{seed}'" in capsys.readouterr().err
 
 
 def test_module_entry_point_and_usage_errors(tmp_path):

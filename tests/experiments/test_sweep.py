@@ -50,11 +50,17 @@ def test_set_and_seed_count(sweep_file):
         ('"filter.num_particles" = []', r"grid.filter.num_particles: expected a non-empty list"),
         ('"filter.num_particles" = [-3]', r"num_particles: expected a value >= 1"),
         ('"filter.colour" = [1]', r"unknown key\(s\) \['colour'\] in filter"),
+        ('"filter.num_particles" = [100, 200, 100]', r"grid.filter.num_particles: expected distinct values, got 100"),
     ],
 )
 def test_bad_grids_fail_before_anything_runs(sweep_file, grid, message):
     with pytest.raises(ScenarioError, match=message):
         load_sweep(sweep_file(grid))
+
+
+def test_repeated_seeds_are_refused(sweep_file):
+    with pytest.raises(ScenarioError, match=r"seeds: expected distinct seeds, got \[0, 1, 0\]"):
+        load_sweep(sweep_file('"driver.speed_mps" = [1.0]', seeds="[0, 1, 0]"))
 
 
 def test_apply_dotted_into_a_value_is_an_error():

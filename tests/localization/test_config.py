@@ -288,3 +288,10 @@ def test_numpy_numbers_are_accepted_as_plain_ones():
 def test_out_of_range_settings_are_named_with_their_source(field, value):
     with pytest.raises(ValueError, match=rf"^filter\.yaml: {field}: "):
         FilterConfig.from_mapping({field: value}, source="filter.yaml")
+
+
+@pytest.mark.parametrize("range_min", [10.0, 12.0])
+def test_a_range_min_at_or_above_the_max_range_is_refused(range_min):
+    with pytest.raises(ValueError, match=r"^s\.yaml: range_min: expected less than max_range \(10\.0 m\)"):
+        FilterConfig.from_mapping({"range_min": range_min}, source="s.yaml")
+    assert FilterConfig.from_mapping({"range_min": 0.5, "max_range": 30.0}).sensor.range_min == 0.5
