@@ -392,8 +392,8 @@ class SimulatorBridge(ParameterizedNode):
         return super().destroy_node()
 
 
-def _spin_to_the_end(node):
-    rclpy.spin_until_future_complete(node, node.finished)
+def _spin_to_the_end(node, executor):
+    rclpy.spin_until_future_complete(node, node.finished, executor)
     node.wait_for_delivery()
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import rclpy
 import yaml
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -113,7 +113,7 @@ def run_node(
     make_node: Callable[..., Node],
     node_name: str,
     args: list[str] | None = None,
-    spin: Callable[[Node], object] = rclpy.spin,
+    spin: Callable[[Node, Executor], object] = rclpy.spin,
 ) -> int:
     """Read the params files, ``rclpy.init``, build the node, spin it, and always destroy it and shut down.
 
@@ -127,7 +127,9 @@ def run_node(
     args : list of str, optional
         Command-line arguments for rclpy (``sys.argv`` when omitted).
     spin : callable
-        ``spin(node)``, returning when the node's work is done or on shutdown (default ``rclpy.spin``).
+        ``spin(node, executor)``, returning when the node's work is done or on shutdown (default ``rclpy.spin``).
+        The executor is this function's own, shut down before rclpy is: rclpy's global executor would be
+        destroyed during interpreter exit, after the context, which can crash the process (SIGSEGV) as it ends.
 
     Returns
     -------
@@ -142,17 +144,19 @@ def run_node(
         rclpy.logging.get_logger(node_name).fatal(str(exc))
         return 1
     rclpy.init(args=args)
+    executor = SingleThreadedExecutor()
     node: Node | None = None
     status = 0  # also after Ctrl-C or a shutdown from outside: both are a normal end
     try:
         node = make_node(global_params_files=documents)
-        spin(node)
+        spin(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 0
     except ParameterError as exc:
         rclpy.logging.get_logger(node_name).fatal(str(exc))
         status = 1
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
