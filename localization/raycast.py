@@ -44,6 +44,9 @@ if TYPE_CHECKING:
     from localization.map import OccupancyGrid
 
 DEFAULT_THETA_DISCRETIZATION = 500
+"""Heading bins of the lookup and scan_simulator_2d methods: the lab's ``scan_theta_discretization``."""
+DEFAULT_MAX_RANGE_M = 10.0
+"""Rays are cast no farther by default: the guaranteed range of the RSS car's Hokuyo UST-10LX, m."""
 LOOKUP_CACHE_VARIABLE = "LOCALIZATION_CACHE_DIR"
 LOOKUP_FORMAT_VERSION = 3  # 2: ranges reach half a cell past the entry into the first blocked cell; 3: two layouts
 DEFAULT_LOOKUP_MAX_MEMORY_MB = 500.0
@@ -234,7 +237,7 @@ class RangeMethod(abc.ABC):
 
     name: ClassVar[str] = ""
 
-    def __init__(self, grid: OccupancyGrid, max_range: float = 10.0) -> None:
+    def __init__(self, grid: OccupancyGrid, max_range: float = DEFAULT_MAX_RANGE_M) -> None:
         if not (math.isfinite(max_range) and max_range > 0):
             raise ValueError(f"max_range must be a positive number of metres, got {max_range!r}")
         self.grid = grid
@@ -281,7 +284,7 @@ class ExactRangeMethod(RangeMethod):
 
     name = "exact"
 
-    def __init__(self, grid: OccupancyGrid, max_range: float = 10.0) -> None:
+    def __init__(self, grid: OccupancyGrid, max_range: float = DEFAULT_MAX_RANGE_M) -> None:
         super().__init__(grid, max_range)
         self.blocked = np.ascontiguousarray(grid.blocked)
 
@@ -298,7 +301,7 @@ class RayMarchingRangeMethod(RangeMethod):
 
     name = "ray_marching"
 
-    def __init__(self, grid: OccupancyGrid, max_range: float = 10.0) -> None:
+    def __init__(self, grid: OccupancyGrid, max_range: float = DEFAULT_MAX_RANGE_M) -> None:
         super().__init__(grid, max_range)
         self.distance_cells = np.ascontiguousarray(grid.distance_field / np.float32(grid.resolution))
 
@@ -332,7 +335,7 @@ class ScanSimulator2DRangeMethod(RangeMethod):
     def __init__(
         self,
         grid: OccupancyGrid,
-        max_range: float = 10.0,
+        max_range: float = DEFAULT_MAX_RANGE_M,
         theta_discretization: int = DEFAULT_THETA_DISCRETIZATION,
         epsilon: float = scan_simulator_2d.DEFAULT_EPSILON_M,
     ) -> None:
@@ -407,7 +410,7 @@ class LookupRangeMethod(RangeMethod):
     def __init__(
         self,
         grid: OccupancyGrid,
-        max_range: float = 10.0,
+        max_range: float = DEFAULT_MAX_RANGE_M,
         theta_discretization: int = DEFAULT_THETA_DISCRETIZATION,
         cache: bool = True,
         max_memory_mb: float = DEFAULT_LOOKUP_MAX_MEMORY_MB,
@@ -509,7 +512,7 @@ RANGE_METHODS = tuple(RANGE_METHODS_BY_NAME)
 """The range methods' names, the reference first: ``("exact", "ray_marching", "lookup", "scan_simulator_2d")``."""
 
 
-def range_method(grid: OccupancyGrid, name: str, max_range: float = 10.0, **options: Any) -> RangeMethod:
+def range_method(grid: OccupancyGrid, name: str, max_range: float = DEFAULT_MAX_RANGE_M, **options: Any) -> RangeMethod:
     """Build a range method by name.
 
     Parameters

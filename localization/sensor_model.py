@@ -171,7 +171,10 @@ class SensorConfig:
     )
     scan_field_of_view: float = setting(4.71, "field of view the scored beams are spread over", "rad", above=0.0)
     scan_theta_discretization: int = setting(
-        500, "heading bins of the lookup and scan_simulator_2d range methods", "bins", minimum=1
+        raycast.DEFAULT_THETA_DISCRETIZATION,
+        "heading bins of the lookup and scan_simulator_2d range methods",
+        "bins",
+        minimum=1,
     )
     lidar_scale_to_map_scale: float = setting(
         1.0, "lidar metres per map metre: ray-cast ranges are multiplied by it before scoring", above=0.0
@@ -180,7 +183,7 @@ class SensorConfig:
         0.0, "lidar mounting offset ahead of the particle frame; 0 treats particles as lidar poses (the lab)", "m"
     )
     max_range: float = setting(
-        10.0,
+        raycast.DEFAULT_MAX_RANGE_M,
         "longest range of the lidar: rays are cast no farther, longer returns are max-range returns, and a table "
         "pixel is max_range / (table_width - 1); 10 for the RSS car's UST-10LX, 30 for the UST-30LX of F1TENTH "
         "cars, 80 for the SICK lasers of the CARMEN logs",
