@@ -207,7 +207,6 @@ def run_episode(scenario, seed=None, progress=None, listener=None):
 
 
 def decimate_particles(particles, count):
-    """At most ``count`` particles, evenly spaced through the array (float32)."""
-    if len(particles) > count:
-        particles = particles[np.linspace(0, len(particles) - 1, count).astype(int)]
-    return particles.astype(np.float32)
+    """``count`` particles evenly spaced through the array ``(N, 3)`` (float32), some repeated when ``N < count``, so
+    that the snapshots of a filter whose particle count changes (KLD sampling) keep one shape."""
+    return particles[np.linspace(0, len(particles) - 1, count).astype(int)].astype(np.float32)

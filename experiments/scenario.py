@@ -27,8 +27,9 @@ wrong type is an error naming the file, the key and what was expected.
     [lidar]                          # any racesim.lidar.LidarConfig field (SI units)
     [vesc]                           # any racesim.vesc.VescConfig field (SI units)
     [filter]                         # any localization.config.FilterConfig setting by its flat name (see the
-                                     # README's table for each one's unit); the lab's defaults when omitted,
-                                     # except lidar_offset_x, which defaults to the car's lidar mount
+                                     # README's table for each one's unit); the filter's defaults when omitted,
+                                     # except lidar_offset_x, which defaults to the car's lidar mount;
+                                     # preset = "rss_lab" starts from the lab's own filter instead
 
     [driver]                         # required
     kind = "pure_pursuit"            # pure_pursuit | wall_follower | scripted (see experiments.drivers)
@@ -44,9 +45,25 @@ wrong type is an error naming the file, the key and what was expected.
     kind = "accelerate"
     at_s = 12.0
 
+    [world]                          # the world the simulator builds, when it is not the filter's map
+    map = "stata_basement"           # its map (name or YAML path, as the top-level map); default: the filter's
+    [[world.edits]]                  # any number, applied in order to the world's grid before its walls are traced
+    kind = "fill"                    # "fill": the cells whose centres lie in the rectangle become occupied (a closed
+    x = -20.3                        # door, a box); "clear": they become free (an opened door, a removed box)
+    y = 30.0                         # the rectangle's centre, map frame, m
+    length_m = 0.5                   # its side along theta_deg, m
+    width_m = 0.5                    # its side across, m
+    theta_deg = 0.0
+    [[world.edits]]
+    kind = "shift_walls"             # a seeded random set of wall pieces totalling `fraction` of the wall length
+    fraction = 0.1                   # (0 to 1), cut in pieces of at most piece_m (1.0 m), each moved shift_m along
+    shift_m = 0.3                    # its normal: into the free space if positive, back if negative (whole cells)
+    seed = 0                         # the same world whatever the run's seed
+
 :func:`load_scenario` reads a file; :func:`scenario_from_table` reads a table (a sweep's base scenario with its
 grid values applied); :attr:`Scenario.table` is the resolved table (every default filled in), written next to each
-run as ``scenario.resolved.toml``.
+run as ``scenario.resolved.toml``. The top-level ``map`` is the filter's; the simulator's walls and lidar use
+``world.map`` with its edits (:attr:`Scenario.world`), so that the world can differ from what the filter knows.
 """
 
 from __future__ import annotations
@@ -58,15 +75,23 @@ from pathlib import Path
 
 import tomli_w
 
-from experiments.disturbances import disturbance_from_table
+from experiments.disturbances import disturbance_from_table, rectangle_from_table
 from experiments.drivers import DRIVERS
-from experiments.tables import ScenarioError, TableReader, dataclass_from_table, read_toml, values_from_table
-from localization.config import FilterConfig
+from experiments.tables import (
+    REQUIRED,
+    ScenarioError,
+    TableReader,
+    dataclass_from_table,
+    read_toml,
+    values_from_table,
+)
+from localization.config import PRESETS, FilterConfig
 from localization.map_search import MapNotFoundError, find_map
 from racesim.car import CAR_PRESETS
 from racesim.lidar import LidarConfig
 from racesim.simulator import SimConfig
 from racesim.vesc import VescConfig
+from racesim.world_edits import REGION_EDIT_KINDS, RegionEdit, WallShift
 
 STEER_ON = ("truth", "estimate")
 
@@ -109,6 +134,22 @@ class Recording:
 
 
 @dataclass(frozen=True)
+class WorldSpec:
+    """The world the simulator builds: a map, and edits that make it differ from the filter's.
+
+    Attributes
+    ----------
+    map_path : pathlib.Path
+        The world's map YAML file (the filter's unless the ``[world]`` section names another).
+    edits : tuple
+        :class:`~racesim.world_edits.RegionEdit` and :class:`~racesim.world_edits.WallShift` edits, in order.
+    """
+
+    map_path: Path
+    edits: tuple = ()
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One experiment, read from a scenario file.
 
@@ -116,7 +157,9 @@ class Scenario:
     ----------
     name, description : str
     map_path : pathlib.Path
-        The map's YAML file.
+        The filter's map YAML file.
+    world : WorldSpec
+        The simulated world's map and its edits.
     duration : float
         s.
     seed : int
@@ -138,6 +181,7 @@ class Scenario:
     name: str
     description: str
     map_path: Path
+    world: WorldSpec
     duration: float
     seed: int
     start_pose: tuple
@@ -170,21 +214,46 @@ def load_scenario(path, map_override=None):
     return scenario_from_table(table, source=str(path), base_dir=path.parent, default_name=path.stem)
 
 
-def _resolve_map(reader, base_dir):
-    value = reader.string("map")
+def _resolve_map(reader, base_dir, default=REQUIRED):
+    value = reader.string("map", default)
     candidate = Path(value)
     if candidate.suffix in (".yaml", ".yml") or len(candidate.parts) > 1:
         candidate = candidate if candidate.is_absolute() else Path(base_dir) / candidate
         if not candidate.is_file():
-            raise ScenarioError(f"{reader.source}: map: no map file {candidate}")
+            raise ScenarioError(f"{reader.source}: {reader.key_path('map')}: no map file {candidate}")
         found = candidate.resolve()
     else:
         try:
             found = find_map(value).resolve()  # resolved as a path is, so that the resolved table reads the same
         except MapNotFoundError as exc:
-            raise ScenarioError(f"{reader.source}: map: {exc}") from None
+            raise ScenarioError(f"{reader.source}: {reader.key_path('map')}: {exc}") from None
     reader.resolved["map"] = str(found)
     return found
+
+
+def _world(reader, base_dir, filter_map):
+    """The ``[world]`` section: the world's map (default: the filter's) and its ``[[world.edits]]``."""
+    map_path = _resolve_map(reader, base_dir, default=str(filter_map))
+    edits = tuple(_world_edit(edit) for edit in reader.tables("edits"))
+    reader.finish()
+    return WorldSpec(map_path, edits)
+
+
+def _world_edit(reader):
+    kind = reader.string("kind", choices=(*REGION_EDIT_KINDS, "shift_walls"))
+    if kind == "shift_walls":
+        fraction = reader.number("fraction", minimum=0.0)
+        if fraction > 1.0:
+            reader.fail("fraction", "a share of the wall length, from 0 to 1", fraction)
+        shift = reader.number("shift_m")
+        if shift == 0.0:
+            reader.fail("shift_m", "a non-zero distance (positive: into the free space, negative: back)", shift)
+        seed = reader.integer("seed", 0, minimum=0)
+        edit = WallShift(fraction, shift, seed, reader.number("piece_m", WallShift.piece, positive=True))
+    else:
+        edit = RegionEdit(kind, rectangle_from_table(reader))
+    reader.finish()
+    return edit
 
 
 def _initial_estimate(reader):
@@ -212,11 +281,17 @@ def _sim_config(top):
 
 
 def _filter_config(reader, sim):
-    """The ``[filter]`` section; the filter's lidar offset is the car's lidar mount unless the section sets it."""
-    defaults = {**FilterConfig().flat(), "lidar_offset_x": sim.lidar.offset_x}
-    values = values_from_table(defaults, reader)
+    """The ``[filter]`` section; the filter's lidar offset is the car's lidar mount unless the section sets it.
+
+    A ``preset`` key (:data:`localization.config.PRESETS`) sets the defaults the section's other keys change.
+    """
+    source = f"{reader.source}: {reader.prefix}"
+    preset = reader.string("preset", None, choices=tuple(PRESETS))
     try:
-        return FilterConfig.from_mapping(values, source=f"{reader.source}: {reader.prefix}")
+        base = FilterConfig() if preset is None else FilterConfig.preset(preset, source)
+        defaults = {**base.flat(), "lidar_offset_x": sim.lidar.offset_x}
+        values = values_from_table(defaults, reader)
+        return FilterConfig.from_mapping(values, source=source)
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
 
@@ -251,7 +326,11 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
         recording_section.integer("particle_snapshot_count", Recording.particle_snapshot_count, minimum=1),
     )
     recording_section.finish()
-    disturbances = [disturbance_from_table(d, i) for i, d in enumerate(top.tables("disturbances"))]
+    disturbances = [
+        disturbance_from_table(d, i, lidar_range_max=sim.lidar.range_max)
+        for i, d in enumerate(top.tables("disturbances"))
+    ]
+    world = _world(top.section("world"), base_dir, map_path)
     top.finish()
     for item in disturbances:
         if item.start > duration:
@@ -262,6 +341,7 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
         name=name,
         description=description,
         map_path=map_path,
+        world=world,
         duration=duration,
         seed=seed,
         start_pose=start_pose,

@@ -24,10 +24,14 @@ TIMESERIES_COLUMNS = (
     "cov_yy",
     "cov_tt",
     "true_speed_mps",
+    "health",
+    "lost_detected",
+    "num_particles",
 )
 """One row per lidar scan: time (s); true, estimated and dead-reckoned poses (m, rad, map frame); position error
 (m) and heading error (deg) of the estimate; the percentage of particles within the convergence radius of their
-mean; the effective sample size; the filter's covariance (m^2, rad^2); the car's true forward speed (m/s)."""
+mean; the effective sample size; the filter's covariance (m^2, rad^2); the car's true forward speed (m/s); the
+filter's health score in [0, 1], its lost detector's verdict (1 lost, 0 not) and its particle count."""
 
 
 def timeseries_row(stamp, truth, estimate, odometry_pose, true_speed):
@@ -61,4 +65,7 @@ def timeseries_row(stamp, truth, estimate, odometry_pose, true_speed):
         covariance[1, 1],
         covariance[2, 2],
         true_speed,
+        estimate.health,
+        float(estimate.lost),
+        estimate.num_particles,
     )

@@ -19,12 +19,41 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from localization.health import HealthConfig
+from localization.kld_sampling import KldConfig
 from localization.motion_model import MotionConfig
 from localization.resampling import ResamplingConfig
 from localization.sensor_model import SensorConfig
 from localization.settings import check_settings, described, is_setting, setting
 
-GROUPS = {"sensor": SensorConfig, "motion": MotionConfig, "resampling": ResamplingConfig}
+RECOVERY_MODES = ("health", "augmented", "off")
+"""The relocalisation mechanisms of :class:`FilterConfig`'s ``recovery``."""
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "rss_lab": {
+        "num_particles": 200,
+        "num_beams_per_particle": 100,
+        "recovery": "off",
+        "walls_stop_particles": False,
+        "kld_sampling": False,
+        "motion_model": "proportional",
+        "motion_noise": (0.1, 0.1, 0.1),
+        "motion_noise_floor": (0.002, 0.002, 0.002),
+        "sigma_hit": 8.0,
+    },
+}
+"""Named sets of settings that a file or a parameter selects with ``preset = "<name>"``, applied before its other
+settings. ``rss_lab`` is the RSS lab's filter as the handout gives it: 200 particles, 100 beams, the 4-part beam
+model with sigma_hit 8 px, the proportional motion model with its noise, and none of the robustness of this
+package's defaults (no recovery, walls do not stop particles, a fixed particle count)."""
+
+GROUPS = {
+    "sensor": SensorConfig,
+    "motion": MotionConfig,
+    "resampling": ResamplingConfig,
+    "health": HealthConfig,
+    "kld": KldConfig,
+}
 """The nested configs of :class:`FilterConfig`, by attribute name."""
 
 
@@ -35,7 +64,31 @@ class FilterConfig:
     num_particles: int = setting(200, "number of particles", "particles", minimum=1)
     initial_position_std: float = setting(0.1, "std of the initial particle cloud around a pose", "m", minimum=0.0)
     initial_heading_std: float = setting(0.1, "std of the initial particle headings around a pose", "rad", minimum=0.0)
-    recovery: bool = setting(False, "inject random particles when the likelihood collapses (augmented MCL)")
+    recovery: str = setting(
+        "health",
+        "how the filter relocalises: health (inject particles while the lost detector flags the pose, near the "
+        "estimate first, then over the whole map), augmented (Probabilistic Robotics' augmented MCL on the scan "
+        "likelihood) or off",
+        choices=RECOVERY_MODES,
+    )
+    recovery_rate: float = setting(
+        2.0, "health recovery: share of the particles replaced per second while lost", "1/s", above=0.0
+    )
+    recovery_local_s: float = setting(
+        1.0,
+        "health recovery: for this long after the pose is lost, particles are injected near the estimate",
+        "s",
+        minimum=0.0,
+    )
+    recovery_local_std: tuple = setting(
+        (1.0, 1.0, 0.5),
+        "health recovery: spread of the particles injected near the estimate in x, y, theta",
+        "m, m, rad",
+        minimum=0.0,
+    )
+    walls_stop_particles: bool = setting(
+        True, "a particle whose motion would end in a wall or off the map does not make it (map-aware motion)"
+    )
     alpha_slow: float = setting(0.001, "augmented MCL: rate of the slow likelihood average", "1/scan", above=0.0)
     alpha_fast: float = setting(0.1, "augmented MCL: rate of the fast likelihood average", "1/scan", maximum=1.0)
     convergence_radius: float = setting(0.1, "radius of the convergence percentage", "m", above=0.0)
@@ -45,6 +98,8 @@ class FilterConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     resampling: ResamplingConfig = field(default_factory=ResamplingConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)
+    kld: KldConfig = field(default_factory=KldConfig)
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -77,12 +132,30 @@ class FilterConfig:
     def from_mapping(cls, values: Mapping[str, Any], source: str = "<settings>") -> FilterConfig:
         """Build from flat setting names; an unknown name or a bad value is an error naming it and ``source``.
 
+        A ``preset`` entry names one of :data:`PRESETS`, applied first; the other entries change it.
+
         Raises
         ------
         ValueError
             ``"<source>: <setting>: expected ..., got ..."``, or the list of unknown names with the known ones.
         """
-        return cls().replace(source=source, **values)
+        values = dict(values)
+        preset = values.pop("preset", None)
+        base = cls() if preset is None else cls.preset(preset, source)
+        return base.replace(source=source, **values)
+
+    @classmethod
+    def preset(cls, name: str, source: str = "<settings>") -> FilterConfig:
+        """The settings of preset ``name`` (:data:`PRESETS`), the defaults for the rest.
+
+        Raises
+        ------
+        ValueError
+            ``"<source>: preset: expected one of [...], got ..."``.
+        """
+        if not isinstance(name, str) or name not in PRESETS:
+            raise ValueError(f"{source}: preset: expected one of {sorted(PRESETS)}, got {name!r}")
+        return cls().replace(source=f"{source}: preset {name}", **PRESETS[name])
 
     def replace(self, source: str = "<settings>", **values: Any) -> FilterConfig:
         """A copy with some settings changed, by flat name (``config.replace(sigma_hit=0.8)``).

@@ -51,6 +51,10 @@ NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
         "without an initial pose: spread the particles over the map's free space once the map is in (true) or "
         "ignore scans until /initialpose arrives (false)",
     ),
+    "diagnostics_period": (
+        1.0,
+        "period of the filter's status on /diagnostics, s; it is also published at once when its level changes",
+    ),
     "max_odometry_dt": (DEFAULT_MAX_DT, "longest interval one odometry message's twist is integrated over, s"),
     "num_threads": (
         1,

@@ -1,12 +1,26 @@
 """Monte Carlo Localization: the particle filter of the RSS localization lab.
 
-Odometry moves the particles through the motion model (:meth:`ParticleFilter.predict`); each lidar scan weights
-them with the beam sensor model and resamples (:meth:`ParticleFilter.update`). The pose estimate is the weighted
-mean position with the circular mean heading. With ``recovery`` on, the filter tracks a slow and a fast average of
-the scan likelihood (augmented MCL, Probabilistic Robotics table 8.3) and injects particles drawn uniformly over
-free space when the fast average falls below the slow one, so that it relocalises after a kidnapping. Injected
-particles count in the estimate, its covariance and the convergence only once a scan has weighed them, so that a
-handful of random guesses across the map does not drag the estimate away from a well-localised cloud.
+Odometry moves the particles through the motion model (:meth:`ParticleFilter.predict`), and walls stop them
+(``walls_stop_particles``, :mod:`localization.wall_contact`); each lidar scan weights them with the sensor model
+and resamples (:meth:`ParticleFilter.update`). The pose estimate is the weighted mean position with the circular
+mean heading.
+
+After each scan the filter scores its own health from the scan (:class:`~localization.health.ScanHealth`: the
+share of returns that agree with the map seen from the estimate) and a detector with hysteresis decides whether
+the pose is lost (:class:`~localization.health.LostDetector`). Recovery (``recovery``):
+
+- ``"health"``: while the pose is lost, ``recovery_rate`` of the particles per second are replaced at resampling,
+  drawn around the estimate (``recovery_local_std``) for the first ``recovery_local_s`` seconds, then uniformly
+  over free space; while it is not, that rate times the smoothed share of disagreeing returns, around the
+  estimate;
+- ``"augmented"``: augmented MCL (Probabilistic Robotics table 8.3) on the per-beam scan likelihood: particles are
+  drawn over free space when its fast average falls below its slow one;
+- ``"off"``.
+
+Injected particles count in the estimate, its covariance and the convergence only once a scan has weighed them, so
+that a handful of random guesses across the map does not drag the estimate away from a well-localised cloud. With
+``kld_sampling`` on, each resampling draws as many particles as KLD sampling asks for
+(:mod:`localization.kld_sampling`), so the count changes from scan to scan.
 
 All methods may be called from different threads (odometry and scan callbacks on the car): one lock serialises
 them.
@@ -23,16 +37,22 @@ import numpy as np
 
 from localization.config import FilterConfig
 from localization.geometry import wrap_angle
+from localization.health import LostDetector, ScanHealth
+from localization.kld_sampling import kld_sample_count
 from localization.map import OccupancyGrid
 from localization.motion_model import AnyMotionModel, motion_model_from_config
 from localization.pose_estimate import PoseEstimate
 from localization.resampling import RESAMPLERS, effective_sample_size
-from localization.sensor_model import SensorModel
+from localization.sensor_models import AnySensorModel, sensor_model_from_config
+from localization.wall_contact import stop_at_walls
 
 _MEAN_CHUNKS = 16
 """Above :data:`_SERIAL_MEAN_PARTICLES` particles the weighted mean sums this many fixed chunks in parallel."""
 _SERIAL_MEAN_PARTICLES = 2048
 """Up to this many particles the weighted mean is one serial sum: faster than starting threads for so few."""
+NOMINAL_SCAN_PERIOD_S = 0.025
+"""The time between scans the lost detector and recovery assume when scans come without a stamp (the UST-10LX's
+40 Hz)."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -136,7 +156,8 @@ class ParticleFilter:
     grid : OccupancyGrid
         The map.
     num_particles : int, optional
-        Number of particles (default: the lab's 200).
+        Number of particles (default: the lab's 200); with ``kld_sampling`` on, the count placed around an initial
+        pose, which resampling then adapts.
     rng : numpy.random.Generator, optional
         Source of every random draw; from ``seed`` (or fresh entropy) when omitted.
     motion_model, sensor_model : optional
@@ -172,7 +193,7 @@ class ParticleFilter:
             rng = np.random.default_rng(None if config.seed < 0 else config.seed)
         self.rng = rng
         self.motion_model: AnyMotionModel = motion_model or motion_model_from_config(config.motion, rng)
-        self.sensor_model: SensorModel = sensor_model or SensorModel(grid, config.sensor)
+        self.sensor_model: AnySensorModel = sensor_model or sensor_model_from_config(grid, config.sensor)
         self._resample = RESAMPLERS[config.resampling.resampler]
         self._lock = threading.RLock()
         if not grid.free.any():
@@ -185,16 +206,33 @@ class ParticleFilter:
         self._log_w_slow: float | None = None
         self._log_w_fast: float | None = None
         self.last_injected = 0
+        self.last_stopped = 0
+        self._scan_health = ScanHealth(grid, config.sensor, config.health.health_tolerance)
+        self._detector = LostDetector(config.health)
+        self.health = 0.0
+        self._last_scan_s: float | None = None
+        self._lost_since_s: float | None = None
         # Weights for the estimate when they differ from _weights (after an injection).
         self._belief: np.ndarray | None = None
-        n = config.num_particles
+        n = self._initial_count(config.num_particles)
         self._particles = np.zeros((n, 3))
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
 
+    def _initial_count(self, count: int) -> int:
+        """``count`` particles, within KLD sampling's bounds when it is on."""
+        kld = self.config.kld
+        return min(max(count, kld.min_particles), kld.max_particles) if kld.kld_sampling else count
+
     @property
     def num_particles(self) -> int:
-        return self.config.num_particles
+        """The number of particles now (it changes at each resampling with ``kld_sampling``)."""
+        return self._particles.shape[0]
+
+    @property
+    def lost(self) -> bool:
+        """The lost detector's verdict after the latest scan."""
+        return self._detector.lost
 
     @property
     def particles(self) -> np.ndarray:
@@ -224,7 +262,7 @@ class ParticleFilter:
         pose = np.asarray(pose, dtype=float)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
             raise ValueError(f"initial pose must be three finite numbers [x, y, theta], got {pose!r}")
-        n = self.num_particles
+        n = self._initial_count(self.config.num_particles)
         with self._lock:
             if covariance is not None:
                 covariance = np.asarray(covariance, dtype=float)
@@ -243,40 +281,49 @@ class ParticleFilter:
             self._set_particles(pose + offsets)
 
     def initialize_global(self) -> None:
-        """Spread the particles uniformly over free space with uniform headings (global localisation)."""
+        """Spread the particles uniformly over free space with uniform headings (global localisation).
+
+        With ``kld_sampling`` on, ``max_particles`` of them: a belief spread over the whole map needs them all.
+        """
+        kld = self.config.kld
+        count = kld.max_particles if kld.kld_sampling else self.config.num_particles
         with self._lock:
-            self._set_particles(self.grid.sample_free_poses(self.num_particles, self.rng))
+            self._set_particles(self.grid.sample_free_poses(count, self.rng))
 
     def set_particles(self, particles: Any, weights: Any = None) -> None:
         """Replace the particle set (e.g. to restore a saved belief).
 
         Parameters
         ----------
-        particles : array_like, shape (num_particles, 3)
-        weights : array_like, shape (num_particles,), optional
+        particles : array_like, shape (M, 3)
+            Any number of particles (at least one), m and rad.
+        weights : array_like, shape (M,), optional
             Non-negative, normalised here; uniform when omitted.
         """
         particles = np.array(particles, dtype=float)
-        if particles.shape != (self.num_particles, 3) or not np.all(np.isfinite(particles)):
-            raise ValueError(f"particles must be finite with shape ({self.num_particles}, 3), got {particles.shape}")
+        if particles.ndim != 2 or particles.shape[1] != 3 or len(particles) == 0 or not np.all(np.isfinite(particles)):
+            raise ValueError(f"particles must be finite with shape (M, 3), M >= 1, got {particles.shape}")
         with self._lock:
             self._set_particles(particles)
             if weights is not None:
                 weights = np.asarray(weights, dtype=float)
-                if weights.shape != (self.num_particles,) or not np.all(np.isfinite(weights)) or weights.sum() <= 0:
+                if weights.shape != (len(particles),) or not np.all(np.isfinite(weights)) or weights.sum() <= 0:
                     raise ValueError("weights must be finite, non-negative and not all zero, one per particle")
                 self._weights = weights / weights.sum()
                 self._weights_uniform = False
                 self._belief = None
 
     def _set_particles(self, particles: np.ndarray) -> None:
-        n = self.num_particles
+        n = len(particles)
         particles[:, 2] = wrap_angle(particles[:, 2])
         self._particles = particles
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
         self._belief = None
         self._log_w_slow = self._log_w_fast = None
+        self._detector.reset()
+        self.health = 0.0
+        self._last_scan_s = self._lost_since_s = None
 
     def predict(self, odometry: Any) -> None:
         """Move every particle by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
@@ -290,7 +337,10 @@ class ParticleFilter:
         if odometry.shape != (3,) or not all(map(math.isfinite, odometry.tolist())):
             raise ValueError(f"odometry must be three finite numbers [dx, dy, dtheta], got {odometry!r}")
         with self._lock:
-            self._particles = self.motion_model.evaluate(self._particles, odometry)
+            moved = self.motion_model.evaluate(self._particles, odometry)
+            if self.config.walls_stop_particles:
+                self.last_stopped = stop_at_walls(self._particles, moved, self.grid, self.config.sensor.lidar_offset_x)
+            self._particles = moved
 
     def update(self, ranges: Any, angles: Any) -> np.ndarray:
         """Weight the particles by a lidar scan and resample: :meth:`weigh`, then :meth:`estimate`.
@@ -312,8 +362,17 @@ class ParticleFilter:
             self.weigh(ranges, angles)
             return self._estimate()
 
-    def weigh(self, ranges: Any, angles: Any) -> None:
-        """Weight the particles by a lidar scan and resample, as :meth:`update` does, without the estimate.
+    def weigh(self, ranges: Any, angles: Any, stamp_s: float | None = None) -> None:
+        """Weight the particles by a lidar scan, score the health, and resample, as :meth:`update` does, without
+        the estimate.
+
+        Parameters
+        ----------
+        ranges, angles : array_like, shape (M,)
+            As :meth:`update`.
+        stamp_s : float, optional
+            The scan's time, s, for the lost detector's smoothing and the recovery rate; scans
+            :data:`NOMINAL_SCAN_PERIOD_S` apart when omitted.
 
         Raises
         ------
@@ -327,8 +386,11 @@ class ParticleFilter:
             raise ValueError(f"a scan needs as many ranges as angles, got {ranges.shape} and {angles.shape}")
         beams, beam_angles = self._beams_for(angles)
         with self._lock:
-            log_likelihood = self.sensor_model.log_likelihood(self._particles, ranges[beams], beam_angles)
-            self._weigh(log_likelihood, beam_count=beams.size)
+            if stamp_s is None:
+                stamp_s = (self._last_scan_s or 0.0) + NOMINAL_SCAN_PERIOD_S
+            beam_ranges = ranges[beams]
+            log_likelihood = self.sensor_model.log_likelihood(self._particles, beam_ranges, beam_angles)
+            self._weigh(log_likelihood, beams.size, beam_ranges, beam_angles, float(stamp_s))
 
     def _beams_for(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The scored beams' indices into a scan and their angles (read-only), computed once per scan geometry.
@@ -347,7 +409,9 @@ class ParticleFilter:
             self._beam_cache = (key, beams, beam_angles)
         return beams, beam_angles
 
-    def _weigh(self, log_likelihood: np.ndarray, beam_count: int) -> None:
+    def _weigh(
+        self, log_likelihood: np.ndarray, beam_count: int, ranges: np.ndarray, angles: np.ndarray, stamp_s: float
+    ) -> None:
         n = self.num_particles
         if self._weights_uniform:
             log_prior = np.full(n, -math.log(n))
@@ -355,18 +419,44 @@ class ParticleFilter:
             with np.errstate(divide="ignore"):  # a weight that underflowed to 0 is a log-weight of -inf
                 log_prior = np.log(self._weights)
         posterior = np.empty(n)
+        dt = NOMINAL_SCAN_PERIOD_S if self._last_scan_s is None else max(stamp_s - self._last_scan_s, 0.0)
+        self._last_scan_s = stamp_s
         if _posterior_weights(log_prior, log_likelihood, posterior) == -math.inf:
             return  # the scan tells nothing (every particle equally impossible): keep the current belief
-        inject = self._injection_probability(log_prior, log_likelihood, beam_count) if self.config.recovery else 0.0
         self._weights = posterior
         self._weights_uniform = False
         self._belief = None
+        estimate = _weighted_pose_mean(self._particles, posterior)
+        health = self._scan_health(estimate, ranges, angles)
+        if not math.isnan(health):  # a scan without returns confirms nothing and denies nothing: hold the last
+            self.health = health
+        lost = self._detector.update(stamp_s, health)
+        if not lost:
+            self._lost_since_s = None
+        elif self._lost_since_s is None:
+            self._lost_since_s = stamp_s
+        lost_for_s = 0.0 if self._lost_since_s is None else stamp_s - self._lost_since_s
+        recovery = self.config.recovery
+        local = False
+        if recovery == "augmented":
+            inject = self._injection_probability(log_prior, log_likelihood, beam_count)
+        elif recovery == "health":
+            # While lost, recovery_rate per second; while tracking, that rate scaled by the smoothed share of
+            # returns that disagree, near the estimate: a cloud a little off (its returns half agreeing) keeps
+            # the diversity to close the gap, while a cloud on the pose loses almost nothing.
+            smoothed = self._detector.smoothed
+            disagreeing = 0.0 if math.isnan(smoothed) else 1.0 - smoothed
+            rate = self.config.recovery_rate * (1.0 if lost else disagreeing)
+            inject = -math.expm1(-rate * dt)
+            local = not lost or lost_for_s < self.config.recovery_local_s
+        else:
+            inject = 0.0
         resampling = self.config.resampling
         wants_resample = resampling.resample_when == "always" or (
             effective_sample_size(posterior) < resampling.ess_threshold * n
         )
         if wants_resample or inject > 0:
-            self._resample_particles(inject)
+            self._resample_particles(inject, estimate if local else None)
 
     def _injection_probability(self, log_prior: np.ndarray, log_likelihood: np.ndarray, beam_count: int) -> float:
         """Augmented MCL on the per-beam likelihood, so that the rates do not depend on the number of beams."""
@@ -380,20 +470,38 @@ class ParticleFilter:
         self._log_w_fast = np.logaddexp(np.log1p(-a_fast) + self._log_w_fast, np.log(a_fast) + log_w_avg)
         return max(0.0, 1.0 - float(np.exp(self._log_w_fast - self._log_w_slow)))
 
-    def _resample_particles(self, inject_probability: float) -> None:
-        n = self.num_particles
-        particles = np.take(self._particles, self._resample(self._weights, self.rng), axis=0)
-        injected = int(self.rng.binomial(n, inject_probability)) if inject_probability > 0 else 0
-        self._belief = None
+    def _resample_particles(self, inject_probability: float, near: np.ndarray | None) -> None:
+        """Resample, each new particle being a random guess with probability ``inject_probability`` (around
+        ``near`` with ``recovery_local_std`` if given, else uniform over free space) and a draw from the weights
+        otherwise.
+
+        With ``kld_sampling`` on, the guesses are interleaved with the draws before KLD sampling counts the bins,
+        as nav2 amcl does: guesses spread over the map fill many bins, so the count rises towards
+        ``max_particles`` while the filter searches and falls back once it has found the pose.
+        """
+        kld = self.config.kld
+        count = kld.max_particles if kld.kld_sampling else self.num_particles
+        particles = np.take(self._particles, self._resample(self._weights, self.rng, count), axis=0)
+        guessed = self.rng.random(count) < inject_probability if inject_probability > 0 else np.zeros(count, bool)
+        injected = int(np.count_nonzero(guessed))
         if injected:
-            slots = self.rng.choice(n, injected, replace=False)
-            particles[slots] = self.grid.sample_free_poses(injected, self.rng)
-            if injected < n:
-                # Until a scan has weighed them, random particles are guesses, not belief: keep them out of the
-                # estimate, its covariance and the convergence, which they would drag across the map.
-                belief = np.full(n, 1.0 / (n - injected))
-                belief[slots] = 0.0
-                self._belief = belief
+            if near is None:
+                particles[guessed] = self.grid.sample_free_poses(injected, self.rng)
+            else:
+                guesses = near + self.rng.standard_normal((injected, 3)) * np.asarray(self.config.recovery_local_std)
+                guesses[:, 2] = wrap_angle(guesses[:, 2])
+                particles[guessed] = guesses
+        if kld.kld_sampling:
+            order = self.rng.permutation(count)  # the count is decided on a prefix: it must be a random one
+            order = order[: kld_sample_count(particles[order], kld)]
+            particles, guessed = particles[order], guessed[order]
+            injected = int(np.count_nonzero(guessed))
+        n = len(particles)
+        self._belief = None
+        if 0 < injected < n:
+            # Until a scan has weighed them, random particles are guesses, not belief: keep them out of the
+            # estimate, its covariance and the convergence, which they would drag across the map.
+            self._belief = np.where(guessed, 0.0, 1.0 / (n - injected))
         self.last_injected = injected
         self._particles = particles
         self._weights = np.full(n, 1.0 / n)
@@ -452,4 +560,6 @@ class ParticleFilter:
                 convergence_pct=100.0 * within,
                 ess=float(1.0 / np.dot(self._weights, self._weights)),
                 num_particles=self.num_particles,
+                health=self.health,
+                lost=self._detector.lost,
             )

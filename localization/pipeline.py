@@ -317,7 +317,7 @@ class Localizer:
             ahead = self._twists.advance(stamp_ns / 1e9)
             if ahead.odometry is not None:
                 self._predict(pf, stamp_ns, ahead.odometry)
-            pf.weigh(ranges, angles)
+            pf.weigh(ranges, angles, stamp_ns / 1e9)
             estimate = pf.pose_estimate(stamp_ns)
             if not estimate.is_finite():
                 self._warn(stamp_ns, "scan", f"the filter's estimate is not finite ({estimate.mean}); not used")

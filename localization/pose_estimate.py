@@ -28,6 +28,13 @@ class PoseEstimate:
     ess : float
         Effective sample size of the weights, ``1 / sum(w^2)``, in ``[1, num_particles]``.
     num_particles : int
+    health : float
+        How well the scan agrees with the map seen from ``mean``, in ``[0, 1]``: the share of scored beams whose
+        range is within ``health_tolerance`` of the range expected from the estimate
+        (:class:`~localization.health.ScanHealth`). Near 1 while tracking, low when the pose is lost. A scan without
+        returns keeps the previous scan's value; 0 before the first scan with returns (nothing confirms the pose).
+    lost : bool
+        The lost detector's verdict (:class:`~localization.health.LostDetector`: ``health`` with hysteresis).
     """
 
     stamp_ns: int
@@ -36,6 +43,8 @@ class PoseEstimate:
     convergence_pct: float
     ess: float
     num_particles: int
+    health: float
+    lost: bool
 
     def __post_init__(self) -> None:
         for name in ("mean", "covariance"):
@@ -50,5 +59,5 @@ class PoseEstimate:
 
     def is_finite(self) -> bool:
         """Whether every figure is finite (a filter never publishes one that is not)."""
-        figures = [*self.mean.tolist(), *self.covariance.ravel().tolist(), self.convergence_pct, self.ess]
+        figures = [*self.mean.tolist(), *self.covariance.ravel().tolist(), self.convergence_pct, self.ess, self.health]
         return all(map(math.isfinite, figures))

@@ -18,10 +18,17 @@ farther than ``max_range`` and a return at or beyond it is a max-range return (`
 was ``resolution * lidar_scale_to_map_scale``, which is the same pixel for the lab's 10 m on a 0.05 m map at scale
 1. ``sigma_hit`` is in these pixels: 8 px is 0.4 m at 10 m; at 30 m it would be 1.2 m, so keep the metres with
 ``sigma_hit = 8 * 10 / max_range`` or keep the pixel with ``table_width = max_range / 0.05 + 1``.
+
+What does not depend on how a beam is scored is :class:`LidarModel`, the base of this model and of the likelihood
+field (:mod:`localization.likelihood_field`): the settings, the beams scored from a full scan
+(:meth:`~LidarModel.select_beams`), the lidar's pose ``lidar_offset_x`` ahead of a particle and which ranges are
+valid. :class:`SensorConfig` holds both models' settings; its ``sensor_model`` names the one the filter builds
+(:func:`localization.sensor_models.sensor_model_from_config`).
 """
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -39,6 +46,9 @@ from localization.settings import check_settings, setting
 
 INVALID_RANGE_POLICIES = ("max", "drop")
 DROPPED_BEAM = -1
+SENSOR_MODEL_NAMES = ("beam", "likelihood_field")
+"""The sensor models :class:`SensorConfig`'s ``sensor_model`` chooses from (built by
+:func:`localization.sensor_models.sensor_model_from_config`)."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -129,6 +139,21 @@ def _lidar_grid_poses(
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def _is_valid_range(z: float, range_min: float) -> bool:
+    """Whether a measured range (m) is a reading at all: finite, not negative and not below ``range_min``."""
+    return math.isfinite(z) and z >= range_min and z >= 0.0
+
+
+@numba.njit(cache=True)
+def _valid_ranges(observation: np.ndarray, range_min: float) -> np.ndarray:
+    """Ranges ``(B,)`` in metres to ``(B,)`` bool: which are valid readings (:func:`_is_valid_range`)."""
+    out = np.empty(observation.shape[0], dtype=np.bool_)
+    for b in range(observation.shape[0]):
+        out[b] = _is_valid_range(observation[b], range_min)
+    return out
+
+
 @numba.njit(cache=True)
 def _measured_pixels(
     observation: np.ndarray, range_min: float, pixel_m: float, z_max: int, invalid_value: int
@@ -137,7 +162,7 @@ def _measured_pixels(
     out = np.empty(observation.shape[0], dtype=np.int64)
     for b in range(observation.shape[0]):
         z = observation[b]
-        if math.isfinite(z) and z >= range_min and z >= 0.0:
+        if _is_valid_range(z, range_min):
             out[b] = min(math.floor(z / pixel_m + 0.5), z_max)
         else:
             out[b] = invalid_value
@@ -161,9 +186,11 @@ def _log_likelihood_ranges(
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """The beam model's settings and how a scan is read: the lab's names and defaults, one source for each.
+    """The sensor models' settings and how a scan is read: the lab's names and defaults, one source for each.
 
-    Distances the table works in are pixels of ``max_range / (table_width - 1)`` lidar metres.
+    Distances the beam model's table works in are pixels of ``max_range / (table_width - 1)`` lidar metres. The
+    likelihood field's settings (``likelihood_*``) take nav2 amcl's defaults (its ``z_hit``, ``z_rand``,
+    ``sigma_hit`` and ``laser_likelihood_max_dist``).
     """
 
     num_beams_per_particle: int = setting(
@@ -219,12 +246,42 @@ class SensorConfig:
         choices=INVALID_RANGE_POLICIES,
     )
     range_min: float = setting(0.0, "lidar ranges below this are invalid", "m", minimum=0.0)
+    sensor_model: str = setting(
+        "beam",
+        "sensor model: beam (the lab's 4-part beam model, on ray-cast ranges) or likelihood_field (Probabilistic "
+        "Robotics' likelihood field, on each beam end's distance to the nearest obstacle; nav2 amcl's default)",
+        choices=SENSOR_MODEL_NAMES,
+    )
+    likelihood_z_hit: float = setting(
+        0.5,
+        "likelihood_field model: weight of the Gaussian in a beam end's distance to the nearest obstacle",
+        minimum=0.0,
+    )
+    likelihood_z_rand: float = setting(
+        0.5, "likelihood_field model: weight of uniform random returns, of density 1 / max_range", minimum=0.0
+    )
+    likelihood_sigma_hit: float = setting(
+        0.2,
+        "likelihood_field model: standard deviation of the Gaussian in a beam end's distance to the nearest obstacle",
+        "m",
+        above=0.0,
+    )
+    likelihood_max_distance: float = setting(
+        2.0,
+        "likelihood_field model: distances to the nearest obstacle are clipped at this, and beam ends off the map "
+        "are this far",
+        "m",
+        above=0.0,
+    )
 
     def __post_init__(self) -> None:
         check_settings(self)
         alphas = (self.alpha_hit, self.alpha_short, self.alpha_max, self.alpha_rand)
         if sum(alphas) <= 0:
             raise ValueError(f"alpha_hit, alpha_short, alpha_max, alpha_rand: expected a positive sum, got {alphas}")
+        weights = (self.likelihood_z_hit, self.likelihood_z_rand)
+        if sum(weights) <= 0:
+            raise ValueError(f"likelihood_z_hit, likelihood_z_rand: expected a positive sum, got {weights}")
         if not self.range_min < self.max_range:
             raise ValueError(
                 f"range_min: expected less than max_range ({self.max_range} m): every beam would be invalid, got "
@@ -232,7 +289,140 @@ class SensorConfig:
             )
 
 
-class SensorModel:
+class LidarModel(abc.ABC):
+    """What the sensor models of a lidar scan share: the settings, the beams scored and where the lidar is.
+
+    A subclass scores a scan at each particle in :meth:`log_likelihood`; :meth:`evaluate` is its exponential.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+        The map.
+    config : SensorConfig, optional
+        The settings; :class:`SensorConfig`'s defaults (the lab's) when omitted.
+    **settings
+        Any :class:`SensorConfig` field, overriding ``config``.
+
+    Attributes
+    ----------
+    config : SensorConfig
+    grid : OccupancyGrid
+    squash_exponent : float
+        Power applied to the product of beam likelihoods, so a factor on the sum of their logs.
+    max_range : float
+        The lidar's range, metres.
+    beam_angles : ndarray, shape (num_beams_per_particle,)
+        The beams' angles relative to the lidar when a scan comes already downsampled, radians.
+
+    Raises
+    ------
+    ValueError
+        For a setting of the wrong type or out of range, naming it.
+    """
+
+    def __init__(self, grid: OccupancyGrid, config: SensorConfig | None = None, **settings: Any) -> None:
+        config = SensorConfig() if config is None else config
+        if settings:
+            config = dataclasses.replace(config, **settings)
+        self.config = config
+        self.grid = grid
+        self.squash_exponent = config.squash_exponent
+        self.max_range = config.max_range
+        half = config.scan_field_of_view / 2
+        self.beam_angles = np.linspace(-half, half, config.num_beams_per_particle)
+
+    @abc.abstractmethod
+    def log_likelihood(
+        self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Squashed log-likelihood ``(N,)`` of a scan (``observation`` ``(B,)`` m at ``angles`` ``(B,)`` rad) at
+        each particle ``(N, 3)``; finite."""
+
+    def evaluate(self, particles: np.ndarray, observation: np.ndarray) -> np.ndarray:
+        """The lab's sensor model interface: the squashed product of beam likelihoods at each particle.
+
+        Parameters
+        ----------
+        particles : ndarray, shape (N, 3)
+        observation : ndarray, shape (num_beams_per_particle,)
+            Ranges in metres, already downsampled to the beams of :attr:`beam_angles`.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ``prod_b p_b ** squash_exponent``, ``exp`` of :meth:`log_likelihood`. With very many beams this can
+            underflow to 0; the particle filter uses :meth:`log_likelihood`, which cannot.
+        """
+        return np.exp(self.log_likelihood(particles, observation))
+
+    def lidar_poses(self, particles: np.ndarray) -> np.ndarray:
+        """Particle poses ``(N, 3)`` to the lidar's poses ``lidar_offset_x`` ahead of them, ``(N, 3)``."""
+        particles = np.atleast_2d(np.asarray(particles, dtype=float))
+        if self.config.lidar_offset_x == 0.0:
+            return particles
+        lidar = particles.copy()
+        lidar[:, 0] += self.config.lidar_offset_x * np.cos(particles[:, 2])
+        lidar[:, 1] += self.config.lidar_offset_x * np.sin(particles[:, 2])
+        return lidar
+
+    def lidar_grid_poses(self, particles: np.ndarray) -> np.ndarray:
+        """Particle poses ``(N, 3)`` in the world to the lidar's grid poses ``(N, 3)``: cells, heading in the grid.
+
+        The lidar is ``lidar_offset_x`` metres ahead of each particle, as in :meth:`lidar_poses`.
+        """
+        grid = self.grid
+        particles = np.ascontiguousarray(np.atleast_2d(np.asarray(particles, dtype=float)))
+        return _lidar_grid_poses(
+            particles, self.config.lidar_offset_x, grid.origin, grid.cos_yaw, grid.sin_yaw, grid.resolution
+        )
+
+    def valid_ranges(self, observation: np.ndarray) -> np.ndarray:
+        """Which measured ranges ``(B,)`` (m) are readings, ``(B,)`` bool: False for NaN, infinite, negative or
+        below ``range_min``. Ranges of ``max_range`` or more are valid (max-range returns)."""
+        observation = np.asarray(observation, dtype=float).reshape(-1)
+        return _valid_ranges(observation, float(self.config.range_min))
+
+    def _scan(self, observation: np.ndarray, angles: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """A scan's ranges and beam angles as float arrays, :attr:`beam_angles` when ``angles`` is None.
+
+        Raises
+        ------
+        ValueError
+            If there are not as many ranges as angles.
+        """
+        angles = self.beam_angles if angles is None else np.asarray(angles, dtype=float)
+        observation = np.asarray(observation, dtype=float)
+        if observation.shape != angles.shape:
+            raise ValueError(f"observation has shape {observation.shape} but there are {angles.shape[0]} beam angles")
+        return observation, angles
+
+    def select_beams(self, scan_angles: np.ndarray) -> np.ndarray:
+        """Indices of ``num_beams_per_particle`` beams of a full scan, evenly spread over the field of view.
+
+        Parameters
+        ----------
+        scan_angles : ndarray, shape (M,)
+            Increasing beam angles of the full scan relative to the lidar, radians.
+
+        Returns
+        -------
+        ndarray of int64, shape (num_beams_per_particle,)
+            Indices into the scan, nearest to evenly spaced angles over ``scan_field_of_view`` (clipped to the
+            scan's own extent).
+        """
+        scan_angles = np.asarray(scan_angles, dtype=float)
+        if scan_angles.size < 2:
+            return np.zeros(self.config.num_beams_per_particle if scan_angles.size else 0, dtype=np.int64)
+        half = self.config.scan_field_of_view / 2
+        lo, hi = max(-half, scan_angles[0]), min(half, scan_angles[-1])
+        targets = np.linspace(lo, hi, self.config.num_beams_per_particle)
+        right = np.clip(np.searchsorted(scan_angles, targets), 1, scan_angles.size - 1)
+        left = right - 1
+        nearer_left = (targets - scan_angles[left]) <= (scan_angles[right] - targets)
+        return np.where(nearer_left, left, right)
+
+
+class SensorModel(LidarModel):
     """Beam sensor model with the lab's parameters and precomputed table.
 
     Parameters
@@ -266,18 +456,11 @@ class SensorModel:
     """
 
     def __init__(self, grid: OccupancyGrid, config: SensorConfig | None = None, **settings: Any) -> None:
-        config = SensorConfig() if config is None else config
-        if settings:
-            config = dataclasses.replace(config, **settings)
-        self.config = config
-        self.grid = grid
+        super().__init__(grid, config, **settings)
+        config = self.config
         self.z_max = config.table_width - 1
-        self.squash_exponent = config.squash_exponent
-        self.max_range = config.max_range
         self.pixel_m = config.max_range / self.z_max
         self.map_pixel_m = self.pixel_m / config.lidar_scale_to_map_scale
-        half = config.scan_field_of_view / 2
-        self.beam_angles = np.linspace(-half, half, config.num_beams_per_particle)
         binned = config.range_method in ("lookup", "scan_simulator_2d")  # the methods that bin headings
         options: dict[str, Any] = {"theta_discretization": config.scan_theta_discretization} if binned else {}
         if config.range_method == "lookup":
@@ -320,16 +503,6 @@ class SensorModel:
             observation, float(self.config.range_min), float(self.pixel_m), int(self.z_max), invalid
         )
 
-    def lidar_poses(self, particles: np.ndarray) -> np.ndarray:
-        """Particle poses ``(N, 3)`` to the lidar's poses ``lidar_offset_x`` ahead of them, ``(N, 3)``."""
-        particles = np.atleast_2d(np.asarray(particles, dtype=float))
-        if self.config.lidar_offset_x == 0.0:
-            return particles
-        lidar = particles.copy()
-        lidar[:, 0] += self.config.lidar_offset_x * np.cos(particles[:, 2])
-        lidar[:, 1] += self.config.lidar_offset_x * np.sin(particles[:, 2])
-        return lidar
-
     def log_likelihood(
         self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
     ) -> np.ndarray:
@@ -349,19 +522,13 @@ class SensorModel:
         ndarray, shape (N,)
             ``squash_exponent * sum_b log p(z_b | d_b)``, finite.
         """
-        angles = self.beam_angles if angles is None else np.asarray(angles, dtype=float)
-        observation = np.asarray(observation, dtype=float)
-        if observation.shape != angles.shape:
-            raise ValueError(f"observation has shape {observation.shape} but there are {angles.shape[0]} beam angles")
+        observation, angles = self._scan(observation, angles)
         z_px = self.measured_pixels(observation)
         inv_px = 1.0 / self.map_pixel_m
         method = self.range_method
         if isinstance(method, LookupRangeMethod):
             grid = self.grid
-            particles = np.ascontiguousarray(np.atleast_2d(np.asarray(particles, dtype=float)))
-            grid_poses = _lidar_grid_poses(
-                particles, self.config.lidar_offset_x, grid.origin, grid.cos_yaw, grid.sin_yaw, grid.resolution
-            )
+            grid_poses = self.lidar_grid_poses(particles)
             out = np.empty(grid_poses.shape[0])
             table = method.table
             beam_bins = self._beam_bins(method, angles)
@@ -408,45 +575,3 @@ class SensorModel:
             bins = method.beam_bins(angles)
             self._bins_cache = (angles if not angles.flags.writeable else None, bins)
         return bins
-
-    def evaluate(self, particles: np.ndarray, observation: np.ndarray) -> np.ndarray:
-        """The lab's sensor model: the squashed product of beam likelihoods at each particle.
-
-        Parameters
-        ----------
-        particles : ndarray, shape (N, 3)
-        observation : ndarray, shape (num_beams_per_particle,)
-            Ranges in metres, already downsampled to the beams of :attr:`beam_angles`.
-
-        Returns
-        -------
-        ndarray, shape (N,)
-            ``prod_b p(z_b | d_b) ** squash_exponent``. With very many beams this can underflow to 0; the
-            particle filter uses :meth:`log_likelihood`, which cannot.
-        """
-        return np.exp(self.log_likelihood(particles, observation))
-
-    def select_beams(self, scan_angles: np.ndarray) -> np.ndarray:
-        """Indices of ``num_beams_per_particle`` beams of a full scan, evenly spread over the field of view.
-
-        Parameters
-        ----------
-        scan_angles : ndarray, shape (M,)
-            Increasing beam angles of the full scan relative to the lidar, radians.
-
-        Returns
-        -------
-        ndarray of int64, shape (num_beams_per_particle,)
-            Indices into the scan, nearest to evenly spaced angles over ``scan_field_of_view`` (clipped to the
-            scan's own extent).
-        """
-        scan_angles = np.asarray(scan_angles, dtype=float)
-        if scan_angles.size < 2:
-            return np.zeros(self.config.num_beams_per_particle if scan_angles.size else 0, dtype=np.int64)
-        half = self.config.scan_field_of_view / 2
-        lo, hi = max(-half, scan_angles[0]), min(half, scan_angles[-1])
-        targets = np.linspace(lo, hi, self.config.num_beams_per_particle)
-        right = np.clip(np.searchsorted(scan_angles, targets), 1, scan_angles.size - 1)
-        left = right - 1
-        nearer_left = (targets - scan_angles[left]) <= (scan_angles[right] - targets)
-        return np.where(nearer_left, left, right)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from localization.config import FilterConfig
+from localization.config import GROUPS, FilterConfig
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
@@ -37,9 +37,5 @@ def test_the_readme_lists_every_setting_with_its_default_and_unit():
     table = [line for line in lines if line.startswith("| `")]
     for name, row in settings_rows().items():
         assert row in lines, f"README.md: the settings table's row for {name} should read\n{row}"
-    listed = {
-        line.split("`")[1]
-        for line in table
-        if line.split("|")[2].strip() in ("filter", "sensor", "motion", "resampling")
-    }
+    listed = {line.split("`")[1] for line in table if line.split("|")[2].strip() in ("filter", *GROUPS)}
     assert listed == set(settings_rows())

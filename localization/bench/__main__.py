@@ -12,12 +12,13 @@ import numpy as np
 
 from localization.bench.filter_bench import bench_filter, startup_seconds
 from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
+from localization.bench.sensor_bench import bench_sensor
 from localization.bench.synthetic_map import maze_map
 from localization.bench.table import format_table
 from localization.map import MapNotFoundError, OccupancyGrid, load_map
 from localization.raycast import DEFAULT_LOOKUP_MAX_MEMORY_MB
 
-BENCHES = ("raycast", "filter")
+BENCHES = ("raycast", "filter", "sensor")
 
 
 def print_raycast(grid: OccupancyGrid, args: argparse.Namespace) -> None:
@@ -85,6 +86,31 @@ def print_filter(grid: OccupancyGrid, args: argparse.Namespace) -> None:
     print(f"startup (second start, map + lookup cache + numba cache + first update): {startup:.2f} s")
 
 
+def print_sensor(grid: OccupancyGrid, args: argparse.Namespace) -> None:
+    threads = numba.get_num_threads()
+    print(f"\nSensor models: log_likelihood of one {BEAMS}-beam scan at random free poses, 1 and {threads} threads")
+    rows = bench_sensor(grid, np.random.default_rng(args.seed), lookup_max_memory=args.lookup_max_memory)
+    print(
+        format_table(
+            rows,
+            [
+                ("model", "model", "s"),
+                ("particles", "particles", "d"),
+                ("build_s", "build s", ".2f"),
+                ("ms_1t", "ms 1 thread", ".3f"),
+                (f"ms_{threads}t", f"ms {threads} threads", ".3f"),
+                ("ns_per_beam_1t", "ns/beam 1 thread", ".1f"),
+                (f"ns_per_beam_{threads}t", f"ns/beam {threads} threads", ".1f"),
+            ],
+        )
+    )
+    print(
+        "beam: the lookup range method's fused ray lookup and table scoring, its build s the lookup table's load "
+        "from the disk cache (or its first build); likelihood_field: one lookup per beam end, its build s the "
+        "distance transform and the table"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m localization.bench", description=__doc__)
     parser.add_argument("--map", default="stata_basement", help="map name on the search path, or a YAML path")
@@ -120,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
         print_raycast(grid, args)
     if args.only in (None, "filter"):
         print_filter(grid, args)
+    if args.only in (None, "sensor"):
+        print_sensor(grid, args)
     return 0
 
 

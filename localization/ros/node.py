@@ -9,10 +9,18 @@ Topics (the inputs' names are parameters; remap the outputs with ``--ros-args -r
   the pose with the message's x, y, yaw covariance.
 - ``map_topic`` (nav_msgs/OccupancyGrid, transient local): the map, unless ``map_yaml`` is set.
 - ``/pf/pose/odom`` (nav_msgs/Odometry): the estimate in ``map_frame`` with child ``particle_filter_frame``, the
-  filter's covariance in x, y and yaw, and the latest odometry twist (its covariance left 0).
+  filter's covariance in x, y and yaw, and the latest odometry twist (its covariance left 0). While the filter is
+  lost the covariance is inflated to at least (10 m)^2 in x and y and (pi / sqrt(3) rad)^2 in yaw
+  (:mod:`localization.lost_covariance`), so that nav2 or a fusing filter does not take the pose for a fix.
 - ``/pf/particles`` (geometry_msgs/PoseArray): every ``particle_decimation``-th particle, built only while
   someone subscribes.
 - ``/pf/convergence`` (std_msgs/Float32): percentage of particles within ``convergence_radius`` of their mean.
+- ``/pf/health`` (std_msgs/Float32): the estimate's health, in [0, 1]: the share of scored beams that agree with
+  the map seen from the estimate.
+- ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): one status named ``<node name>: localization``, every
+  ``diagnostics_period`` and at once when its level changes: OK while tracking, WARN without a map, an initial
+  pose or a scan for over 1 s, or with health below 0.6, ERROR while lost, with the figures as key/values
+  (:mod:`localization.diagnostic_status`).
 - ``/tf``: map -> particle_filter_frame, or map -> odom_frame (``publish_tf``; see
   :mod:`localization.ros.tf_broadcast`).
 
@@ -45,6 +53,7 @@ from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from nav_msgs.msg import Odometry
@@ -52,7 +61,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float32
 
+from localization.diagnostic_status import FilterStatus, Level, filter_status
 from localization.geometry import compose, inverse
+from localization.lost_covariance import published_covariance
 from localization.map import MapNotFoundError, load_map
 from localization.particle_filter import ParticleFilter
 from localization.pipeline import Localizer, PipelineWarning
@@ -66,6 +77,7 @@ from localization.ros.conversions import (
     stamp_to_nanoseconds,
     transform_stamped,
 )
+from localization.ros.diagnostic_messages import diagnostic_array
 from localization.ros.lifecycle import ParameterizedNode, run_node
 from localization.ros.map_messages import grid_from_msg
 from localization.ros.parameters import ParameterError, declare_and_read, parameter_overrides
@@ -112,6 +124,10 @@ class ParticleFilterNode(ParameterizedNode):
         The message-to-filter pipeline.
     latest_transform : geometry_msgs.msg.TransformStamped or None
         The last transform sent to /tf (kept even when no TF backend is installed).
+    scans_used : int
+        Scans that gave an estimate so far.
+    warning_count : int
+        Warnings about the input so far, each one counted (also those the throttled log leaves out).
     """
 
     to_overrides = staticmethod(parameter_overrides)
@@ -124,6 +140,10 @@ class ParticleFilterNode(ParameterizedNode):
         self.settings = settings = declare_and_read(self)
         self.latest_transform: TransformStamped | None = None
         self._warned_at: dict[tuple[str, str], float] = {}
+        self.warning_count = 0
+        self.scans_used = 0
+        self._last_scan_clock_ns: int | None = None  # the node's clock when the latest scan was used
+        self._diagnostic_level: Level | None = None  # of the latest status published
         self._angles = ScanAngleCache()
         self._odom_pose: np.ndarray | None = None
         self._last_twist = (0.0, 0.0, 0.0)
@@ -140,6 +160,9 @@ class ParticleFilterNode(ParameterizedNode):
         self._pose_pub = self.create_publisher(Odometry, "/pf/pose/odom", 10)
         self._particles_pub = self.create_publisher(PoseArray, "/pf/particles", 1)
         self._convergence_pub = self.create_publisher(Float32, "/pf/convergence", 10)
+        self._health_pub = self.create_publisher(Float32, "/pf/health", 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(settings.diagnostics_period, self._on_diagnostics_timer)
         self._tf = TransformSender(self) if settings.publish_tf != "none" else None
         if self._tf is not None and self._tf.backend == "unavailable":
             self._log.warning(
@@ -156,6 +179,7 @@ class ParticleFilterNode(ParameterizedNode):
         else:
             self.create_subscription(OccupancyGridMsg, settings.map_topic, self._on_map, MAP_QOS)
             self._log.info(f"waiting for the map on {settings.map_topic}")
+            self._update_diagnostics()
 
     def _new_localizer(self, grid: OccupancyGrid | None) -> Localizer:
         settings = self.settings
@@ -183,6 +207,7 @@ class ParticleFilterNode(ParameterizedNode):
         self._throttled_warning(warning.source, warning.message)
 
     def _throttled_warning(self, source: str, message: str) -> None:
+        self.warning_count += 1
         key = (source, _NUMBERS.sub("#", message))
         now = time.monotonic()
         if now - self._warned_at.get(key, -float("inf")) >= WARNING_PERIOD_S:
@@ -222,6 +247,7 @@ class ParticleFilterNode(ParameterizedNode):
                 self.localizer.initialize_global()
         waiting = "" if self.initialized else "; waiting for /initialpose"
         self._log.info(f"filter ready{waiting}")
+        self._update_diagnostics()
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         frame = msg.header.frame_id.lstrip("/")
@@ -238,6 +264,7 @@ class ParticleFilterNode(ParameterizedNode):
         stamp_ns = stamp_to_nanoseconds(msg.header.stamp)
         if self.localizer.on_initial_pose(pose, covariance_from_ros(msg.pose.covariance), stamp_ns):
             self._log.info(f"initialised at x={pose[0]:.3f} m, y={pose[1]:.3f} m, yaw={pose[2]:.3f} rad")
+            self._update_diagnostics()
 
     def _limit_threads(self) -> None:
         """Apply ``num_threads`` to the calling thread (numba's setting is per thread: the executor's may vary)."""
@@ -269,7 +296,10 @@ class ParticleFilterNode(ParameterizedNode):
         stamp = self._stamp(msg.header.stamp)
         estimate = self.localizer.on_scan(stamp_to_nanoseconds(stamp), ranges, angles)
         if estimate is not None:
+            self.scans_used += 1
+            self._last_scan_clock_ns = self.get_clock().now().nanoseconds
             self._publish(stamp, estimate)
+            self._update_diagnostics()
 
     def _stamp(self, stamp: Time) -> Time:
         """The message's stamp, or the node's clock time (sim time with ``use_sim_time``) if it is 0."""
@@ -287,19 +317,54 @@ class ParticleFilterNode(ParameterizedNode):
             settings.map_frame,
             settings.particle_filter_frame,
             estimate.mean,
-            estimate.covariance,
+            published_covariance(estimate.covariance, estimate.lost),
             self._last_twist,
         )
         self._pose_pub.publish(odometry)
         if self._tf is not None:
             self._send_transform(self._tf, stamp, estimate.mean)
         self._convergence_pub.publish(Float32(data=float(estimate.convergence_pct)))
+        self._health_pub.publish(Float32(data=float(estimate.health)))
         pf = self.particle_filter
         if settings.particle_decimation and pf is not None and self._particles_pub.get_subscription_count():
             particles = PoseArray()
             particles.header = odometry.header
             particles.poses = [pose_to_msg(p) for p in pf.particles[:: settings.particle_decimation]]
             self._particles_pub.publish(particles)
+
+    def diagnostic_status(self) -> FilterStatus:
+        """The filter's status now, as /diagnostics carries it (see :mod:`localization.diagnostic_status`)."""
+        since = None
+        if self._last_scan_clock_ns is not None:
+            since = max(self.get_clock().now().nanoseconds - self._last_scan_clock_ns, 0) / 1e9
+        return filter_status(
+            has_map=self.particle_filter is not None,
+            initialized=self.initialized,
+            estimate=self.latest_estimate,
+            scans_used=self.scans_used,
+            warnings=self.warning_count,
+            seconds_since_scan=since,
+        )
+
+    def _update_diagnostics(self) -> None:
+        """Publish the status if its level differs from the latest one published."""
+        status = self.diagnostic_status()
+        if status.level != self._diagnostic_level:
+            self._publish_diagnostics(status)
+
+    def _on_diagnostics_timer(self) -> None:
+        self._publish_diagnostics(self.diagnostic_status())
+
+    def _publish_diagnostics(self, status: FilterStatus) -> None:
+        """Publish a status on /diagnostics; log entering and leaving ERROR."""
+        previous, self._diagnostic_level = self._diagnostic_level, status.level
+        if status.level == Level.ERROR and previous != Level.ERROR:
+            self._log.error(f"localization: {status.message}")
+        elif previous == Level.ERROR and status.level != Level.ERROR:
+            self._log.info(f"localization recovered: {status.message}")
+        name = self.get_name()
+        stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(diagnostic_array(status, stamp, f"{name}: localization", name))
 
     def _send_transform(self, tf: TransformSender, stamp: Time, estimate: np.ndarray) -> None:
         settings = self.settings

@@ -63,6 +63,8 @@ class NodeSettings:
     global_localization : bool
     max_odometry_dt : float
         Seconds.
+    diagnostics_period : float
+        Seconds between two statuses on /diagnostics.
     num_threads : int
         Threads of the numba kernels in the callbacks, 0 for numba's default.
     """
@@ -82,6 +84,7 @@ class NodeSettings:
     initial_pose: tuple | None
     global_localization: bool
     max_odometry_dt: float
+    diagnostics_period: float
     num_threads: int
 
 
@@ -219,11 +222,12 @@ def _settings(values: dict[str, Any]) -> NodeSettings:
     if values["particle_decimation"] < 0:
         step = values["particle_decimation"]
         raise ParameterError(f"parameter 'particle_decimation': expected 0 (none) or a positive step, got {step}")
-    for name in ("transform_tolerance", "max_odometry_dt"):
+    for name in ("transform_tolerance", "max_odometry_dt", "diagnostics_period"):
         if not (math.isfinite(values[name]) and values[name] >= 0):
             raise ParameterError(f"parameter {name!r}: expected a non-negative number of seconds, got {values[name]}")
-    if values["max_odometry_dt"] == 0:
-        raise ParameterError("parameter 'max_odometry_dt': expected a positive number of seconds, got 0.0")
+    for name in ("max_odometry_dt", "diagnostics_period"):
+        if values[name] == 0:
+            raise ParameterError(f"parameter {name!r}: expected a positive number of seconds, got 0.0")
     # numba.config sets its NUMBA_* attributes at import time, which mypy cannot see.
     max_threads = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
     if not 0 <= values["num_threads"] <= max_threads:
@@ -256,6 +260,7 @@ def _settings(values: dict[str, Any]) -> NodeSettings:
         initial_pose=initial_pose,
         global_localization=values["global_localization"],
         max_odometry_dt=values["max_odometry_dt"],
+        diagnostics_period=values["diagnostics_period"],
         num_threads=values["num_threads"],
     )
 

@@ -20,6 +20,7 @@ SHORT_LOOP = """
     [filter]
     num_particles = 100
     num_beams_per_particle = 60
+    kld_sampling = false
     motion_noise = [0.2, 0.2, 0.5]
     motion_noise_floor = [0.004, 0.004, 0.004]
 

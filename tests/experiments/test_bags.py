@@ -49,7 +49,9 @@ one unit in the last place, and the dead-reckoned pose is composed onto the firs
 def test_replay_reproduces_the_recorded_run_bit_for_bit(recorded):
     scenario, bag, record = recorded
     replayed = replay_bag(bag, load_map(scenario.map_path), scenario.filter, seed=2)
-    for name in TIMESERIES_COLUMNS[:-1]:  # the true speed is not in a bag
+    for name in TIMESERIES_COLUMNS:
+        if name == "true_speed_mps":  # not in a bag
+            continue
         if name in QUATERNION_CARRIED:
             np.testing.assert_allclose(replayed.timeseries[name], record.timeseries[name], rtol=0, atol=1e-12)
         else:

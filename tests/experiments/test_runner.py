@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments.runner import EpisodeListener, run_episode
+from experiments.runner import EpisodeListener, decimate_particles, run_episode
 from experiments.scenario import load_scenario
 from experiments.timeseries import TIMESERIES_COLUMNS
 
@@ -33,8 +33,9 @@ def test_one_row_per_scan_and_snapshots_at_their_rate(short_run):
     t = record.timeseries["t"]
     assert len(t) == 160  # 4 s of a 40 Hz lidar
     np.testing.assert_allclose(np.diff(t), 0.025, atol=1e-9)
-    # 5 Hz snapshots of all 100 particles: at the first scan, then at the first scan at or after each 0.2 s.
-    assert record.particles.shape == (21, 100, 3)
+    # 5 Hz snapshots of particle_snapshot_count (200) rows (the 100 particles, spread over them: see
+    # decimate_particles): at the first scan, then at the first scan at or after each 0.2 s.
+    assert record.particles.shape == (21, 200, 3)
     np.testing.assert_allclose(record.particle_times, [0.025, *(0.2 * np.arange(1, 21))], atol=1e-9)
     assert record.sim_s == pytest.approx(4.0)
 
@@ -156,3 +157,12 @@ def test_a_filter_lidar_offset_that_differs_from_the_mount_is_warned_about(write
     (warning,) = [w for w in run_episode(load_scenario(path)).warnings if w["source"] == "scenario"]
     assert warning["t"] == 0.0
     assert "lidar_offset_x is 0.0 m but the car's lidar is mounted 0.275 m ahead" in warning["message"]
+
+
+def test_snapshots_keep_their_shape_whatever_the_particle_count():
+    particles = np.arange(12.0).reshape(4, 3)
+    np.testing.assert_array_equal(decimate_particles(particles, 2), particles[[0, 3]])
+    # Fewer particles than the snapshot holds: indices 0, 0.43, 0.86, ... 3 truncated, each particle kept.
+    few = decimate_particles(particles, 8)
+    assert few.shape == (8, 3) and few.dtype == np.float32
+    np.testing.assert_array_equal(few, particles[[0, 0, 0, 1, 1, 2, 2, 3]])

@@ -51,6 +51,7 @@ def test_defaults_are_the_lab_filter_and_the_rss_car(write_scenario):
         lidar_offset_x=0.275,  # the RSS car's lidar mount
         motion_noise=(0.2, 0.2, 0.5),
         motion_noise_floor=(0.004, 0.004, 0.004),
+        kld_sampling=False,
     )
     assert scenario.map_path == find_map("basement_loop").resolve()
     assert scenario.driver.steer_on == "truth"
@@ -200,3 +201,23 @@ def test_a_scenario_names_the_lidars_noise_in_metres(write_scenario):
     assert scenario.filter.sensor.sigma_hit == 8.0  # the filter's own, in table pixels, untouched
     with pytest.raises(ScenarioError, match=r"unknown key\(s\) \['sigma_hit'\] in lidar"):
         load_scenario(write_scenario(name="old", extra="[lidar]\nsigma_hit = 0.03\n"))
+
+
+def test_a_preset_sets_the_defaults_the_other_filter_keys_change(write_scenario):
+    path = write_scenario()
+    path.write_text(path.read_text().replace("[filter]\n", '[filter]\npreset = "rss_lab"\n'))
+    scenario = load_scenario(path)
+    lab = FilterConfig.preset("rss_lab")
+    assert scenario.filter == lab.replace(
+        num_particles=100,
+        num_beams_per_particle=60,
+        lidar_offset_x=0.275,
+        motion_noise=(0.2, 0.2, 0.5),
+        motion_noise_floor=(0.004, 0.004, 0.004),
+        kld_sampling=False,
+    )
+    assert lab.recovery == "off" and not lab.walls_stop_particles and lab.value("sigma_hit") == 8.0
+    assert scenario.table["filter"]["preset"] == "rss_lab"
+    path.write_text(path.read_text().replace('preset = "rss_lab"', 'preset = "nav2"'))
+    with pytest.raises(ScenarioError, match=r"filter.*preset.*one of \['rss_lab'\]"):
+        load_scenario(path)

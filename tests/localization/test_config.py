@@ -258,9 +258,11 @@ def test_particle_filter_names_a_bad_setting():
 
 
 def test_particle_filter_takes_its_settings_into_its_config():
-    pf = ParticleFilter(box_room(2.0), num_particles=50, range_method="exact", resampler="stratified")
+    pf = ParticleFilter(
+        box_room(2.0), num_particles=50, range_method="exact", resampler="stratified", kld_sampling=False
+    )
     assert pf.config == FilterConfig.from_mapping(
-        {"num_particles": 50, "range_method": "exact", "resampler": "stratified"}
+        {"num_particles": 50, "range_method": "exact", "resampler": "stratified", "kld_sampling": False}
     )
     assert pf.sensor_model.config.range_method == "exact"
     assert pf.num_particles == 50

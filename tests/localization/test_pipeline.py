@@ -56,7 +56,8 @@ def test_the_particles_are_carried_to_the_scan_stamp_before_the_scan_weighs_them
 
 
 def test_the_estimate_carries_the_filters_own_figures(room):
-    localizer = Localizer(room, FilterConfig.from_mapping({"num_particles": 300}), np.random.default_rng(3))
+    config = FilterConfig.from_mapping({"num_particles": 300, "kld_sampling": False})
+    localizer = Localizer(room, config, np.random.default_rng(3))
     localizer.on_initial_pose([0.5, -0.5, 0.3], np.diag([0.04, 0.04, 0.01]))
     estimate = localizer.on_scan(10 * MS, true_scan(room, [0.5, -0.5, 0.3]), ANGLES)
     pf = localizer.filter
@@ -197,12 +198,22 @@ def test_a_non_finite_twist_never_raises_and_never_reaches_a_pose(room, twist):
 
 
 def test_an_absurd_twist_never_raises_and_no_estimate_it_spoils_is_returned(room):
-    localizer = still_localizer(room)
+    localizer = still_localizer(room, walls_stop_particles=False)
     localizer.on_odometry(0, 0.0, 0.0, 0.0)
     localizer.on_odometry(20 * MS, 1e300, 0.0, 0.0)
     estimate = localizer.on_scan(30 * MS, true_scan(room, [0.0, 0.0, 0.0]), ANGLES)
     assert estimate is None or estimate.is_finite()
     assert "not finite" in localizer.warnings[-1].message
+
+
+def test_walls_stop_an_absurd_twist_and_the_estimate_stays_where_the_car_is(room):
+    localizer = still_localizer(room)
+    localizer.on_odometry(0, 0.0, 0.0, 0.0)
+    localizer.on_odometry(20 * MS, 1e300, 0.0, 0.0)
+    estimate = localizer.on_scan(30 * MS, true_scan(room, [0.0, 0.0, 0.0]), ANGLES)
+    assert estimate is not None and estimate.is_finite()
+    assert math.hypot(*estimate.mean[:2]) < 0.1
+    assert localizer.filter.last_stopped == localizer.filter.num_particles
 
 
 @pytest.mark.parametrize(

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from nav_msgs.msg import Odometry
@@ -39,7 +40,7 @@ DEADLINE_S = 20.0
 
 
 class Harness:
-    """Publishes /scan, /odom, /initialpose, /map and /clock; records /pf/* and the filter node's /rosout lines.
+    """Publishes /scan, /odom, /initialpose, /map and /clock; records /pf/*, /diagnostics and /rosout lines.
 
     Parameters
     ----------
@@ -57,9 +58,12 @@ class Harness:
         self.initialpose_pub = node.create_publisher(PoseWithCovarianceStamped, "/initialpose", 10)
         self.map_pub = node.create_publisher(OccupancyGridMsg, "/map", MAP_QOS)
         self.clock_pub = node.create_publisher(Clock, "/clock", 10)
-        self.poses, self.convergence, self.particles, self.logs = [], [], [], []
+        self.poses, self.convergence, self.health, self.particles, self.logs = [], [], [], [], []
+        self.diagnostics = []
         node.create_subscription(Odometry, "/pf/pose/odom", self.poses.append, 1000)
         node.create_subscription(Float32, "/pf/convergence", self.convergence.append, 1000)
+        node.create_subscription(Float32, "/pf/health", self.health.append, 1000)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 1000)
         node.create_subscription(PoseArray, "/pf/particles", self.particles.append, 10)
         node.create_subscription(Log, "/rosout", self.logs.append, 1000)
 
@@ -89,6 +93,10 @@ class Harness:
         """Serve whatever is pending: ``count`` rounds of the executor (for checking that nothing happens)."""
         for _ in range(count):
             self.executor.spin_once(timeout_sec=0.005)
+
+    def statuses(self, hardware_id="particle_filter"):
+        """Every DiagnosticStatus received so far about ``hardware_id``, in order of arrival."""
+        return [s for array in self.diagnostics for s in array.status if s.hardware_id == hardware_id]
 
     def warnings(self, node_name="particle_filter", level=Log.WARN):
         """Text of every line at ``level`` or above that the named node has logged so far."""

@@ -19,7 +19,15 @@ pytest.importorskip("rclpy", reason="rclpy is not installed (python3 tasks.py in
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE_DIR = ROOT / "ros2" / "racelab_localization"
 PACKAGE = "racelab_localization"
-MESSAGE_PACKAGES = {"rclpy", "geometry_msgs", "nav_msgs", "sensor_msgs", "std_msgs", "builtin_interfaces"}
+MESSAGE_PACKAGES = {
+    "rclpy",
+    "geometry_msgs",
+    "nav_msgs",
+    "sensor_msgs",
+    "std_msgs",
+    "diagnostic_msgs",
+    "builtin_interfaces",
+}
 ENTRY_POINT = "particle_filter = localization.ros:main"
 COLCON = Path(sys.executable).with_name("colcon")
 

@@ -10,8 +10,10 @@ import pytest
 pytest.importorskip("rclpy", reason="rclpy is not installed (python3 tasks.py installs requirements/ros.txt)")
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Quaternion
 
+from localization.diagnostic_status import FilterStatus, Level
 from localization.geometry import wrap_angle
 from localization.map import OccupancyGrid
 from localization.ros.conversions import (
@@ -29,6 +31,7 @@ from localization.ros.conversions import (
     transform_stamped,
     yaw_to_quaternion,
 )
+from localization.ros.diagnostic_messages import diagnostic_array
 from localization.ros.map_messages import grid_from_msg, grid_to_msg
 
 SEAM = [-math.pi, -math.pi + 1e-12, math.pi - 1e-12, math.pi]
@@ -162,3 +165,19 @@ def test_an_unusable_map_message_is_refused_with_the_reason(change, message):
     change(msg)
     with pytest.raises(ValueError, match=message):
         grid_from_msg(msg)
+
+
+@pytest.mark.parametrize(
+    ("level", "byte"),
+    [(Level.OK, DiagnosticStatus.OK), (Level.WARN, DiagnosticStatus.WARN), (Level.ERROR, DiagnosticStatus.ERROR)],
+)
+def test_a_filter_status_becomes_one_diagnostic_status_with_its_level_message_and_key_values(level, byte):
+    status = FilterStatus(level, "lost: 12% of the beams agree with the map", (("health", "0.120"), ("lost", "true")))
+    array = diagnostic_array(status, Time(sec=12, nanosec=5), "particle_filter: localization", "particle_filter")
+    assert array.header.stamp == Time(sec=12, nanosec=5)
+    assert len(array.status) == 1
+    (diagnostic,) = array.status
+    assert diagnostic.level == byte
+    assert (diagnostic.name, diagnostic.hardware_id) == ("particle_filter: localization", "particle_filter")
+    assert diagnostic.message == status.message
+    assert [(kv.key, kv.value) for kv in diagnostic.values] == [("health", "0.120"), ("lost", "true")]

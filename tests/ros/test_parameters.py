@@ -126,6 +126,8 @@ def test_parameters_are_read_once_so_setting_one_later_is_refused(node):
         ([Parameter("publish_tf", value="map")], "parameter 'publish_tf': expected one of"),
         ([Parameter("particle_decimation", value=-1)], "parameter 'particle_decimation'"),
         ([Parameter("num_threads", value=999)], "parameter 'num_threads': expected 0 (numba's default) to"),
+        ([Parameter("diagnostics_period", value=0.0)], "parameter 'diagnostics_period': expected a positive"),
+        ([Parameter("diagnostics_period", value=-1.0)], "parameter 'diagnostics_period': expected a non-negative"),
         ([Parameter("num_particels", value=100)], "unknown parameter(s) ['num_particels']"),
         ([Parameter("map_yaml", value="no_such_map")], "parameter 'map_yaml': no map named 'no_such_map'"),
     ],

@@ -1,0 +1,85 @@
+"""The health score (share of returns that agree with the map at the estimate) and the lost detector on it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import box_room
+from hypothesis import given
+from hypothesis import strategies as st
+
+from localization.health import HealthConfig, LostDetector, ScanHealth
+from localization.sensor_model import SensorConfig
+
+# The four walls of the 10 m box room seen from its centre; a range reaches half a cell into the first blocked
+# cell: 5 m to the wall's face plus 0.025 m.
+FOUR_WAYS = np.array([0.0, math.pi / 2, math.pi, -math.pi / 2])
+WALL_M = 5.025
+
+
+def test_health_is_the_share_of_returns_within_the_tolerance_and_beams_without_a_return_are_left_out():
+    health = ScanHealth(box_room(), SensorConfig(), tolerance_m=0.3)
+    # 0.025 and 0.075 m off agree, 0.475 m off does not, NaN says nothing: 2 of 3 returns.
+    assert health(np.zeros(3), np.array([5.0, 5.1, 5.5, math.nan]), FOUR_WAYS) == pytest.approx(2 / 3)
+    # max-range (10 m) and short (below range_min) beams are not returns either.
+    short = ScanHealth(box_room(), SensorConfig(range_min=0.1), tolerance_m=0.3)
+    assert short(np.zeros(3), np.array([WALL_M, 10.0, 0.05, WALL_M + 0.31]), FOUR_WAYS) == pytest.approx(1 / 2)
+    assert math.isnan(health(np.zeros(3), np.full(4, math.nan), FOUR_WAYS))
+
+
+def test_health_casts_from_the_lidar_ahead_of_the_pose_in_lidar_metres():
+    mounted = ScanHealth(box_room(), SensorConfig(lidar_offset_x=1.0), tolerance_m=0.05)
+    # The lidar is 1 m ahead (east): 4.025 m to the east wall, 6.025 m to the west one.
+    ranges = np.array([WALL_M - 1.0, WALL_M, WALL_M + 1.0, WALL_M])
+    assert mounted(np.zeros(3), ranges, FOUR_WAYS) == 1.0
+    # At 2 lidar metres per map metre every expected range doubles.
+    scaled = ScanHealth(box_room(), SensorConfig(lidar_scale_to_map_scale=2.0, max_range=20.0), tolerance_m=0.05)
+    assert scaled(np.zeros(3), np.full(4, 2 * WALL_M), FOUR_WAYS) == 1.0
+
+
+def test_a_wrong_pose_has_a_low_health():
+    health = ScanHealth(box_room(), SensorConfig(), tolerance_m=0.3)
+    angles = np.linspace(-2.35, 2.35, 100)
+    from localization.raycast import range_method
+
+    scan = range_method(box_room(), "exact").ranges(np.array([1.0, 2.0, 0.5]), angles)[0]
+    assert health(np.array([1.0, 2.0, 0.5]), scan, angles) == 1.0
+    assert health(np.array([-1.0, 0.0, 0.5]), scan, angles) < 0.3
+
+
+def test_the_detector_flags_below_lost_below_and_clears_only_above_found_above():
+    detector = LostDetector(HealthConfig(health_time_constant=0.0, lost_below=0.5, found_above=0.6))
+    verdicts = [detector.update(float(t), h) for t, h in enumerate([0.9, 0.4, 0.55, 0.65, 0.55, math.nan, 0.45])]
+    assert verdicts == [False, True, True, False, False, False, True]
+
+
+def test_the_detector_smooths_with_its_time_constant_in_seconds():
+    detector = LostDetector(HealthConfig(health_time_constant=1.0, lost_below=0.3, found_above=0.6))
+    detector.update(0.0, 1.0)
+    # One second later a health of 0 moves the smoothed value by 1 - exp(-1): to exp(-1) = 0.368, not yet lost.
+    assert not detector.update(1.0, 0.0)
+    assert detector.smoothed == pytest.approx(math.exp(-1.0))
+    # Half a second more: exp(-1) * exp(-0.5) = 0.223, lost.
+    assert detector.update(1.5, 0.0)
+    assert detector.smoothed == pytest.approx(math.exp(-1.5))
+    detector.reset()
+    assert not detector.lost and math.isnan(detector.smoothed)
+
+
+def test_thresholds_out_of_order_are_refused():
+    with pytest.raises(ValueError, match="lost_below <= found_above"):
+        HealthConfig(lost_below=0.7, found_above=0.6)
+
+
+@given(st.lists(st.floats(min_value=0.0, max_value=1.0) | st.just(math.nan), max_size=50))
+def test_the_smoothed_health_stays_within_the_scores_seen(scores):
+    detector = LostDetector(HealthConfig())
+    for i, score in enumerate(scores):
+        detector.update(0.025 * i, score)
+    seen = [s for s in scores if not math.isnan(s)]
+    if seen:
+        assert min(seen) - 1e-12 <= detector.smoothed <= max(seen) + 1e-12
+    else:
+        assert math.isnan(detector.smoothed) and not detector.lost
