@@ -17,16 +17,40 @@ from localization.map import OccupancyGrid
 from racesim.messages import LaserScan
 from racesim.simulator import Simulator
 from racesim.world import World, wall_segments
+from racesim.world_edits import apply_edits
 
 EPSILON_S = 1e-9
 """Slack on event times, so that a disturbance at 1.0 s starts on the step whose clock reads 0.9999999999."""
 
 
+def load_world_map(map_path, edits=()):
+    """The grid of a map file with ``edits`` applied and its traced wall segments, cached per process (a sweep's
+    runs share them).
+
+    Parameters
+    ----------
+    map_path : str or Path
+        The map's YAML file.
+    edits : sequence
+        :mod:`racesim.world_edits` edits, applied in order (none: the map as it is).
+
+    Returns
+    -------
+    tuple of (OccupancyGrid, ndarray of shape (M, 4))
+    """
+    return _load_world_map(str(map_path), tuple(edits))
+
+
 @functools.lru_cache(maxsize=4)
-def load_world_map(map_path):
-    """The grid and the traced wall segments of a map file, cached per process (a sweep's runs share them)."""
-    grid = OccupancyGrid.from_yaml(map_path)
+def _load_world_map(map_path, edits):
+    grid = apply_edits(_load_world_map(map_path, ())[0], edits) if edits else OccupancyGrid.from_yaml(map_path)
     return grid, wall_segments(grid)
+
+
+def disturbance_generator(sim_seed):
+    """The disturbances' generator (a crowd's people): ``SeedSequence(sim_seed).spawn(3)[2]``, a stream independent
+    of the simulator's own two (lidar and odometry noise, the first two children of the same seed)."""
+    return np.random.default_rng(np.random.SeedSequence(sim_seed).spawn(3)[2])
 
 
 def seed_streams(seed):
@@ -56,15 +80,23 @@ class ScenarioDrive:
     ----------
     sim : racesim.simulator.Simulator
     grid : OccupancyGrid
+        The filter's map (the scenario's ``map``).
+    world_grid : OccupancyGrid
+        The world's: the ``[world]`` map with its edits, whose walls the car hits and the lidar sees (``grid``
+        itself when the world is the filter's map).
+    rng : numpy.random.Generator
+        The disturbances' random draws (:func:`disturbance_generator`).
     active : list
         The disturbances under way.
     """
 
     def __init__(self, scenario, sim_seed, estimate=None, reinitialize=None):
         self.scenario = scenario
-        self.grid, segments = load_world_map(str(scenario.map_path))
-        world = World(self.grid, segments)
-        self.sim = Simulator(self.grid, scenario.sim, seed=sim_seed, start_pose=scenario.start_pose, world=world)
+        self.grid = load_world_map(scenario.map_path)[0]
+        self.world_grid, segments = load_world_map(scenario.world.map_path, scenario.world.edits)
+        world = World(self.world_grid, segments)
+        self.sim = Simulator(self.world_grid, scenario.sim, seed=sim_seed, start_pose=scenario.start_pose, world=world)
+        self.rng = disturbance_generator(sim_seed)
         self.driver = build_driver(scenario.driver.settings, scenario.sim.car)
         steer_on_estimate = scenario.driver.steer_on == "estimate"
         if steer_on_estimate and estimate is None:
@@ -109,6 +141,8 @@ class ScenarioDrive:
         for item in [a for a in self.active if a.end <= now + EPSILON_S]:
             item.finish(self)
             self.active.remove(item)
+        for item in self.active:
+            item.update(self, now)
         if self._steps % self._control_every == 0:
             pose = self.truth() if self._estimate is None else self._estimate()
             speed, steering = self.driver.command(now, pose, self.last_scan)

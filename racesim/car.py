@@ -4,10 +4,12 @@ Each axle is tied to a kinematic "contact" body by a pivot joint whose force is 
 share of the weight): every physics step the contact body is given the velocity the axle would have if its tyres
 rolled without slipping (the wheels' surface speed along the wheel's heading, nothing sideways), and the joint
 pulls the axle towards it. Below the cap the tyres grip; past it, in any direction, the axle slides: a friction
-circle. The wheel speed follows the speed command through a motor with acceleration and braking limits, the
-steering follows its command through a rate-limited servo. So a hard launch spins the wheels (the wheel speed runs
-ahead of the car), hard braking skids them and a sharp turn at speed slides the car sideways, and odometry taken
-from the wheels drifts from the truth.
+circle. The floor may grip less in places (:class:`racesim.world.FrictionPatch`): each axle's cap then takes
+the mu under that axle. The wheel speed follows the speed command through a motor with acceleration and braking
+limits, whatever the load (the speed controller holds the motor's speed), and the steering follows its command
+through a rate-limited servo. So a hard launch spins the wheels (the wheel speed runs ahead of the car), hard
+braking skids them, a sharp turn at speed slides the car sideways, and a car pinned against a wall stands with its
+wheels spinning at the commanded speed; odometry taken from the wheels drifts from the truth.
 
 The body frame is base_link at the rear axle, x forward. Defaults are the MIT RSS racecar; :data:`F1TENTH` holds
 the F1TENTH car's values.
@@ -18,6 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
 import pymunk
 
 from localization.geometry import wrap_angle
@@ -122,9 +125,10 @@ class Car:
         self._front = (p.wheelbase - p.cg_ahead_of_rear_axle, 0.0)
         rear_load = p.mass * GRAVITY * (p.wheelbase - p.cg_ahead_of_rear_axle) / p.wheelbase
         front_load = p.mass * GRAVITY * p.cg_ahead_of_rear_axle / p.wheelbase
+        self._loads = (rear_load, front_load)
         self._contacts = []
         joints = []
-        for anchor, load in ((self._rear, rear_load), (self._front, front_load)):
+        for anchor, load in zip((self._rear, self._front), self._loads, strict=True):
             contact = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             joint = pymunk.PivotJoint(self.body, contact, anchor, (0.0, 0.0))
             # Velocity-level only (no position correction): the joint is friction, not a hinge, so where the
@@ -166,6 +170,19 @@ class Car:
     def _place_contacts(self):
         for contact, anchor in zip(self._contacts, (self._rear, self._front), strict=True):
             contact.position = self.body.local_to_world(anchor)
+
+    def axle_points(self):
+        """Where the rear and the front axle touch the floor, ``(2, 2)`` map-frame points, m."""
+        return np.array([tuple(self.body.local_to_world(anchor)) for anchor in (self._rear, self._front)])
+
+    def set_friction(self, friction):
+        """Cap each axle's grip at ``friction * load``: ``friction`` ``(2,)`` is mu under the rear and the front axle.
+
+        The floor under the car sets it every step (:meth:`racesim.world.World.friction_at`); a floor of the car's
+        own ``params.friction`` everywhere gives the friction circle of the module docstring.
+        """
+        for joint, mu, load in zip(self._joints, friction, self._loads, strict=True):
+            joint.max_force = float(mu) * load
 
     def actuate(self, speed_command, steering_command, dt):
         """Move the servo and the motor towards the (already clipped) commands, and set the tyres' grip targets.

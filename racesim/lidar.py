@@ -2,8 +2,9 @@
 
 Each beam's true range comes from a :class:`~racesim.raycaster.SegmentRaycaster` over the walls the car collides
 with, plus the moving obstacles of the moment; the simulator's raycaster reports a wall half a cell past its face
-(:attr:`~racesim.world.World.wall_depth`, the filter's ray convention). The measurement model then gives each beam
-one fate:
+(:attr:`~racesim.world.World.wall_depth`, the filter's ray convention). A wall on a dark surface
+(:class:`~racesim.world.DarkSurface`) beyond that surface's ``max_range`` has no true range: black walls send too
+little light back. The measurement model then gives each beam one fate:
 
 1. with probability ``p_dropout``: no return (``inf``);
 2. with probability ``p_random``: a return uniform in ``[range_min, range_max]``;
@@ -207,6 +208,23 @@ def _measure(true_ranges, uniforms, normals, range_min, range_max, sigma_hit_m, 
     return out
 
 
+def _darken(ranges, wall_ranges, origins, headings, dark_surfaces):
+    """``ranges`` ``(B,)`` with ``inf`` where the beam's wall hit is on a dark surface beyond its ``max_range``.
+
+    ``wall_ranges`` ``(B,)`` are the same beams cast against the walls alone (where ``ranges`` is nearer, an
+    obstacle was hit first and is seen as usual); ``origins`` ``(B, 2)`` or ``(2,)`` and ``headings`` ``(B,)`` place
+    the hit points, m and rad.
+    """
+    hit = np.isfinite(wall_ranges)
+    reach = np.where(hit, wall_ranges, 0.0)
+    points = origins + reach[:, None] * np.column_stack([np.cos(headings), np.sin(headings)])
+    dark = np.zeros(ranges.shape, dtype=bool)
+    for surface in dark_surfaces:
+        inside = True if surface.region is None else surface.region.contains(points)
+        dark |= hit & (wall_ranges > surface.max_range) & inside
+    return np.where(dark & ~(ranges < wall_ranges), np.inf, ranges)
+
+
 class Lidar:
     """A scanning lidar in the simulated world.
 
@@ -262,25 +280,37 @@ class Lidar:
         vx, vy, omega = np.asarray(base_velocity, dtype=float)
         return np.array([vx, vy + omega * self.config.offset_x, omega])
 
-    def true_ranges(self, laser_pose, velocity=None, circles=None, extra_segments=None):
+    def true_ranges(self, laser_pose, velocity=None, circles=None, extra_segments=None, dark_surfaces=()):
         """Noise-free ranges of one sweep, float64 ``(num_beams,)`` metres, ``inf`` where nothing is hit.
 
         Parameters are those of :meth:`scan`. Walls are looked for up to a few ``sigma_hit_m`` beyond
         ``range_max``, so a value can exceed ``range_max`` by that much.
         """
         pose = _finite_pose(laser_pose)
+        ranges, origins, headings = self._cast(pose, velocity, circles, extra_segments)
+        if not dark_surfaces:
+            return ranges
+        obstacles = any(shapes is not None and len(shapes) for shapes in (circles, extra_segments))
+        walls = self._cast(pose, velocity, None, None)[0] if obstacles else ranges
+        return _darken(ranges, walls, origins, headings, dark_surfaces)
+
+    def _cast(self, pose, velocity, circles, extra_segments):
+        """Ranges ``(B,)`` of one sweep from ``pose`` ``(x, y, theta)``, and its beams' origins ``(B, 2)`` or ``(2,)``
+        and world headings ``(B,)``."""
         if not (self.config.motion_skew and velocity is not None):
-            return self.raycaster.sweep(pose, self.angles, self._cast_range, circles, extra_segments)
-        laser_pose = np.array(pose)
+            ranges = self.raycaster.sweep(pose, self.angles, self._cast_range, circles, extra_segments)
+            return ranges, np.array(pose[:2]), pose[2] + self.angles
         velocity = np.asarray(velocity, dtype=np.float64)
         if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
             raise ValueError(f"velocity must be three finite numbers [vx, vy, omega], got {velocity!r}")
-        poses = compose(laser_pose, integrate_twist(velocity[0], velocity[1], velocity[2], self.beam_times))
-        return self.raycaster.cast(
-            poses[:, :2], poses[:, 2] + self.angles, self._cast_range, circles=circles, extra_segments=extra_segments
+        poses = compose(np.array(pose), integrate_twist(velocity[0], velocity[1], velocity[2], self.beam_times))
+        headings = poses[:, 2] + self.angles
+        ranges = self.raycaster.cast(
+            poses[:, :2], headings, self._cast_range, circles=circles, extra_segments=extra_segments
         )
+        return ranges, poses[:, :2], headings
 
-    def scan(self, stamp, laser_pose, velocity=None, circles=None, extra_segments=None):
+    def scan(self, stamp, laser_pose, velocity=None, circles=None, extra_segments=None, dark_surfaces=()):
         """Take one scan.
 
         Parameters
@@ -295,6 +325,9 @@ class Lidar:
             Circular obstacles ``[cx, cy, r]`` in the world, metres.
         extra_segments : ndarray, shape (P, 4), optional
             More world segments ``[x0, y0, x1, y1]`` (the edges of box obstacles), metres.
+        dark_surfaces : sequence of racesim.world.DarkSurface, optional
+            Walls that return nothing from beyond their ``max_range``: a beam whose wall hit lies in one's region
+            (and is not hidden behind an obstacle) and farther than its ``max_range`` has no true range.
 
         Returns
         -------
@@ -302,7 +335,7 @@ class Lidar:
             Ranges float32 ``(num_beams,)``: ``+inf`` for no return, ``-inf`` below ``range_min``.
         """
         cfg = self.config
-        true = self.true_ranges(laser_pose, velocity, circles, extra_segments)
+        true = self.true_ranges(laser_pose, velocity, circles, extra_segments, dark_surfaces)
         # float32 draws, like the ranges they perturb, cost a sixth less than float64 ones.
         uniforms = self.rng.random(cfg.num_beams, dtype=np.float32)
         normals = self.rng.standard_normal(cfg.num_beams, dtype=np.float32)

@@ -140,6 +140,7 @@ class Simulator:
 
     def step(self):
         """Advance one physics step; returns the events (Odometry, LaserScan, Collision) of that step in time order."""
+        self.car.set_friction(self.world.friction_at(self.car.axle_points(), self.config.car.friction))
         self.car.actuate(self._speed_command, self._steering_command, self.dt)
         self.world.space.step(self.dt)
         self._steps += 1
@@ -183,7 +184,8 @@ class Simulator:
         circles, edges = self.world.obstacle_geometry() if self.world.obstacles else (None, None)
         stamp = ros_stamp(self.time)
         laser = self._laser_pose_values()
-        scan = self.lidar.scan(stamp, laser, laser_velocity, circles=circles, extra_segments=edges)
+        dark = tuple(self.world.dark_surfaces.values())
+        scan = self.lidar.scan(stamp, laser, laser_velocity, circles=circles, extra_segments=edges, dark_surfaces=dark)
         if self.lidar_blocked:
             return type(scan)(**{**scan.__dict__, "ranges": np.full_like(scan.ranges, np.inf)})
         return scan

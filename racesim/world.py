@@ -7,6 +7,8 @@ filter's ray convention (``localization.raycast``): a range reaches half a cell 
 first blocked cell, as in the lab's ScanSimulator2D and f1tenth_gym. So the simulated lidar with its noise off
 returns the filter's ``exact`` ranges on the same map. Obstacles are boxes and circles that exist in the world
 (they collide and are seen where they are) but not in the map the filter uses; they can appear, move and vanish.
+The floor and the surfaces can differ from place to place too: :class:`FrictionPatch` es of another tyre friction
+and :class:`DarkSurface` s that return no lidar echo from afar, both over a :class:`Rectangle` of the map frame.
 """
 
 from __future__ import annotations
@@ -42,14 +44,14 @@ def wall_segments(grid):
     # vertical[r, c]: the edge x = c between columns c - 1 and c of row r; horizontal[r, c]: the edge y = r.
     vertical = free[1:-1, :-1] != free[1:-1, 1:]
     horizontal = free[:-1, 1:-1] != free[1:, 1:-1]
-    col, first_row, end_row = _runs(vertical.T)
-    row, first_col, end_col = _runs(horizontal)
+    col, first_row, end_row = edge_runs(vertical.T)
+    row, first_col, end_col = edge_runs(horizontal)
     starts = np.concatenate([np.column_stack([col, first_row]), np.column_stack([first_col, row])])
     ends = np.concatenate([np.column_stack([col, end_row]), np.column_stack([end_col, row])])
     return np.column_stack([grid.grid_to_world(starts.astype(float)), grid.grid_to_world(ends.astype(float))])
 
 
-def _runs(edges):
+def edge_runs(edges):
     """Maximal runs of True along axis 1 of a bool ``(n, m)`` array: ``(line, first, end)`` int arrays."""
     padded = np.zeros((edges.shape[0], edges.shape[1] + 2), dtype=np.int8)
     padded[:, 1:-1] = edges
@@ -58,6 +60,108 @@ def _runs(edges):
     _, end = np.nonzero(steps == -1)
     # np.nonzero scans row by row, so the k-th start and the k-th end belong to the same run.
     return line, first, end
+
+
+@dataclass(frozen=True)
+class Rectangle:
+    """A rectangle in the map frame: its centre, its sides and the heading of its length.
+
+    Attributes
+    ----------
+    x, y : float
+        Centre, m.
+    length, width : float
+        Sides along and across ``theta``, m.
+    theta : float
+        Heading of the length side, rad.
+    """
+
+    x: float
+    y: float
+    length: float
+    width: float
+    theta: float = 0.0
+
+    def __post_init__(self):
+        if not all(math.isfinite(v) for v in (self.x, self.y, self.theta)):
+            raise ValueError(f"rectangle: centre and heading must be finite, got {self!r}")
+        if not (self.length > 0 and self.width > 0 and math.isfinite(self.length) and math.isfinite(self.width)):
+            raise ValueError(f"rectangle: length and width must be positive lengths, got {self!r}")
+
+    def to_local(self, points):
+        """Points ``(N, 2)`` or ``(2,)`` of the map frame in the rectangle's own frame (centre, length along x)."""
+        points = np.asarray(points, dtype=float)
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        dx, dy = points[..., 0] - self.x, points[..., 1] - self.y
+        return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+    def to_map(self, local):
+        """Points ``(N, 2)`` of the rectangle's own frame in the map frame; the inverse of :meth:`to_local`."""
+        local = np.asarray(local, dtype=float)
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        return np.column_stack([self.x + c * local[:, 0] - s * local[:, 1], self.y + s * local[:, 0] + c * local[:, 1]])
+
+    def contains(self, points, margin=0.0):
+        """Whether points ``(N, 2)`` or ``(2,)`` lie inside, boundary included; bool ``(N,)`` or ``()``.
+
+        A positive ``margin`` (m) shrinks the rectangle on every side first (a circle of that radius fits inside
+        where its centre is contained); a NaN point is outside.
+        """
+        local = self.to_local(points)
+        with np.errstate(invalid="ignore"):
+            inside_length = np.abs(local[..., 0]) <= self.length / 2 - margin
+            return inside_length & (np.abs(local[..., 1]) <= self.width / 2 - margin)
+
+    def corners(self):
+        """The corners ``(4, 2)`` in the map frame, m, counter-clockwise."""
+        return self.to_map(box_polygon(self.length, self.width))
+
+    def sample(self, count, rng, margin=0.0):
+        """``count`` points ``(count, 2)`` uniform over the rectangle shrunk by ``margin`` (m), from ``rng``."""
+        half = np.array([self.length / 2 - margin, self.width / 2 - margin])
+        if np.any(half < 0):
+            raise ValueError(f"rectangle {self!r} is narrower than twice the margin {margin} m")
+        return self.to_map(rng.uniform(-half, half, (count, 2)))
+
+
+@dataclass(frozen=True)
+class FrictionPatch:
+    """A patch of floor where the tyres grip with another friction coefficient (a wet or dusty spot).
+
+    Attributes
+    ----------
+    region : Rectangle
+        Where, map frame.
+    friction : float
+        Tyre-floor friction coefficient mu on the patch (the car's own ``friction`` elsewhere).
+    """
+
+    region: Rectangle
+    friction: float
+
+    def __post_init__(self):
+        if not (self.friction > 0 and math.isfinite(self.friction)):
+            raise ValueError(f"friction patch: friction must be a positive number, got {self.friction!r}")
+
+
+@dataclass(frozen=True)
+class DarkSurface:
+    """Surfaces that send no lidar echo back from afar (black, light-absorbing walls).
+
+    Attributes
+    ----------
+    max_range : float
+        A beam that hits such a surface farther than this returns nothing, m.
+    region : Rectangle or None
+        The surfaces whose hit point lies inside are dark; None: every wall.
+    """
+
+    max_range: float
+    region: Rectangle = None
+
+    def __post_init__(self):
+        if not (self.max_range > 0 and math.isfinite(self.max_range)):
+            raise ValueError(f"dark surface: max_range must be a positive number of metres, got {self.max_range!r}")
 
 
 @dataclass(frozen=True)
@@ -101,6 +205,13 @@ class World:
         The map the walls are traced from.
     segments : ndarray, shape (M, 4), optional
         Precomputed wall segments (from :func:`wall_segments`).
+
+    Attributes
+    ----------
+    friction_patches : dict of str to FrictionPatch
+        The floor's patches of another friction by name; where they overlap, the one added last holds.
+    dark_surfaces : dict of str to DarkSurface
+        The dark surfaces the lidar sees by name.
     """
 
     def __init__(self, grid, segments=None):
@@ -119,6 +230,8 @@ class World:
             shapes.append(shape)
         self.space.add(*shapes)
         self._obstacles = {}
+        self.friction_patches = {}
+        self.dark_surfaces = {}
 
     @property
     def wall_depth(self):
@@ -154,6 +267,23 @@ class World:
             _, body, shape = self._obstacles.pop(name)
             self.space.remove(body, shape)
 
+    def set_obstacle_velocity(self, name, velocity):
+        """Give an obstacle a new world-frame velocity ``(vx, vy)``, m/s (a person turning)."""
+        self._obstacles[name][1].velocity = (float(velocity[0]), float(velocity[1]))
+
+    def friction_at(self, points, default):
+        """The floor's friction coefficient at points ``(N, 2)`` of the map frame: ``default`` off every patch.
+
+        Returns
+        -------
+        ndarray of float64, shape (N,)
+        """
+        points = np.asarray(points, dtype=float)
+        friction = np.full(points.shape[0], float(default))
+        for patch in self.friction_patches.values():
+            friction[patch.region.contains(points)] = patch.friction
+        return friction
+
     def obstacle_name(self, shape):
         """The name of the obstacle a pymunk shape belongs to, or ``"wall"``."""
         for name, (_, _, own) in self._obstacles.items():
@@ -176,6 +306,10 @@ class World:
     def obstacle_poses(self):
         """Current obstacle poses by name, ``{name: (x, y, theta)}``."""
         return {name: (b.position.x, b.position.y, b.angle) for name, (_, b, _) in self._obstacles.items()}
+
+    def obstacle_velocities(self):
+        """Current obstacle velocities by name, ``{name: (vx, vy)}``, world frame, m/s."""
+        return {name: (b.velocity.x, b.velocity.y) for name, (_, b, _) in self._obstacles.items()}
 
 
 def box_polygon(length, width, centre_ahead=0.0):

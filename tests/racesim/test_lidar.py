@@ -11,6 +11,7 @@ import pytest
 from racesim.lidar import Lidar, LidarConfig
 from racesim.messages import LaserScan
 from racesim.raycaster import SegmentRaycaster
+from racesim.world import DarkSurface, Rectangle
 
 NOISE_FREE = {"sigma_hit_m": 0.0, "p_short": 0.0, "p_dropout": 0.0, "p_random": 0.0}
 
@@ -178,6 +179,25 @@ def test_obstacles_reach_the_scan():
     box = np.array([[2.0, -0.5, 3.0, -0.5], [3.0, -0.5, 3.0, 0.5], [3.0, 0.5, 2.0, 0.5], [2.0, 0.5, 2.0, -0.5]])
     assert lidar.scan(0.0, np.zeros(3), extra_segments=box).ranges[540] == np.float32(2.0)
     assert lidar.scan(0.0, np.zeros(3), circles=[[3.0, 0.0, 0.5]]).ranges[540] == np.float32(2.5)
+
+
+@pytest.mark.parametrize("motion_skew", [False, True])
+def test_dark_walls_return_nothing_from_beyond_their_range(motion_skew):
+    lidar = make_lidar(motion_skew=motion_skew, **NOISE_FREE)
+    east = DarkSurface(3.0, Rectangle(5.0, 0.0, 1.0, 10.0))  # the square's east wall, x = 5 m
+    ahead, up_30, left, right = 540, 660, 900, 180  # beams at 0, 30, 90 and -90 degrees
+    still = np.zeros(3)
+    far = lidar.true_ranges(np.zeros(3), still, dark_surfaces=(east,))
+    assert np.isinf(far[ahead]) and np.isinf(far[up_30])  # 5 m and 5 / cos 30 = 5.77 m on the dark wall
+    assert far[left] == pytest.approx(5.0) and far[right] == pytest.approx(5.0)  # other walls, as bright as ever
+    near = lidar.true_ranges(np.array([3.0, 0.0, 0.0]), still, dark_surfaces=(east,))
+    np.testing.assert_allclose(near[[ahead, up_30]], [2.0, 2.0 / math.cos(math.radians(30.0))], rtol=1e-6)
+    everywhere = lidar.true_ranges(np.array([3.0, 0.0, 0.0]), still, dark_surfaces=(DarkSurface(4.0),))
+    assert everywhere[ahead] == pytest.approx(2.0) and np.isinf(everywhere[left])  # 5 m up: beyond 4 m
+    # Something standing in front of a dark wall is not dark: a bin 4.4 m ahead is seen.
+    seen = lidar.true_ranges(np.zeros(3), still, circles=[[4.6, 0.0, 0.2]], dark_surfaces=(east,))
+    assert seen[ahead] == pytest.approx(4.4) and np.isinf(seen[up_30])
+    assert np.isposinf(lidar.scan(0.0, np.zeros(3), still, dark_surfaces=(east,)).ranges[ahead])  # no return
 
 
 def test_same_seed_same_scans_different_seed_different_scans():

@@ -8,10 +8,11 @@ from conftest import box_room
 
 from localization.map import load_map
 from localization.raycast import range_method
+from racesim.car import GRAVITY, RSS
 from racesim.lidar import LidarConfig
 from racesim.messages import Collision, LaserScan, Odometry
 from racesim.simulator import SimConfig, Simulator
-from racesim.world import Obstacle, World
+from racesim.world import FrictionPatch, Obstacle, Rectangle, World
 
 NOISE_FREE = LidarConfig(sigma_hit_m=0.0, p_short=0.0, p_dropout=0.0, p_random=0.0)
 
@@ -70,6 +71,65 @@ def test_a_wall_stops_the_car_and_is_reported(sim):
     # base_link stays inside the room: the nose (0.45 m ahead of the rear axle) against the wall.
     assert 3.3 < pose[0] < 3.6
     assert sim.collisions == collisions
+
+
+def test_a_car_pinned_against_a_wall_spins_its_wheels_and_odometry_reports_them(sim):
+    sim.command(2.0, 0.0)
+    sim.advance(3.0)  # 5.5 m from the wall at 2 m/s: against it after about 2.9 s
+    odometry, speeds = [], []
+    for _ in range(200):
+        odometry += [e for e in sim.step() if isinstance(e, Odometry)]
+        speeds.append(np.hypot(*sim.ground_truth().velocity[:2]))
+    assert max(speeds) < 0.01 and sim.car.wheel_speed == 2.0
+    assert np.mean([o.vx for o in odometry]) == pytest.approx(2.0, rel=0.01)  # 1 % speed noise
+    start = sim.ground_truth().pose[0]
+    sim.command(-1.0, 0.0)
+    sim.advance(1.0)
+    assert start - sim.ground_truth().pose[0] > 0.6  # it backs out (after 0.23 s of reversing the motor)
+
+
+@pytest.mark.parametrize(
+    ("patch_x", "friction"),
+    [
+        # No patch, both axles on it, and only the rear axle on it (base_link at x = -2, the front 0.325 m ahead):
+        # the launch's acceleration is g times the load-weighted mu, the rear axle carrying 0.165 / 0.325 of the
+        # weight: 0.7, 0.2, and 0.2 x 0.508 + 0.7 x 0.492 = 0.446.
+        (None, RSS.friction),
+        (-2.0, 0.2),
+        (-2.9, 0.2 * 0.165 / 0.325 + 0.7 * 0.16 / 0.325),
+    ],
+)
+def test_each_axle_grips_with_the_friction_under_it(room, patch_x, friction):
+    world = World(room)
+    if patch_x is not None:  # 2 m long, its east edge at patch_x + 1 m: under the front axle at -1.675 or not
+        world.friction_patches["ice"] = FrictionPatch(Rectangle(patch_x, 0.0, 2.0, 2.0), 0.2)
+    simulator = Simulator(room, start_pose=(-2.0, 0.0, 0.0), world=world)
+    simulator.command(8.0, 0.0)
+    simulator.advance(0.1)
+    speed = simulator.ground_truth().velocity[0]
+    simulator.close()
+    assert speed / 0.1 == pytest.approx(friction * GRAVITY, rel=0.03)
+
+
+def test_a_slippery_patch_lengthens_the_braking_distance():
+    floor = box_room(30.0)
+
+    def braking_distance(friction):
+        world = World(floor)
+        world.friction_patches["wet"] = FrictionPatch(Rectangle(0.0, 0.0, 20.0, 4.0), friction)
+        simulator = Simulator(floor, start_pose=(-12.0, 0.0, 0.0), world=world)
+        simulator.command(4.0, 0.0)
+        simulator.advance(3.0)  # at 4 m/s, on the patch
+        start = simulator.ground_truth().pose[0]
+        simulator.command(0.0, 0.0)
+        simulator.advance(3.0)
+        stop = simulator.ground_truth().pose[0]
+        simulator.close()
+        return stop - start
+
+    # Locked wheels slide at mu g: v^2 / (2 mu g) = 1.17 m on the dry floor, 4.08 m at mu 0.2.
+    assert braking_distance(0.7) == pytest.approx(4.0**2 / (2 * 0.7 * GRAVITY), rel=0.05)
+    assert braking_distance(0.2) == pytest.approx(4.0**2 / (2 * 0.2 * GRAVITY), rel=0.05)
 
 
 def test_unmapped_obstacles_are_seen_and_hit_but_not_in_the_map(sim, room):

@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from conftest import box_room
 
-from racesim.world import Obstacle, World, box_polygon, footprint_is_free, wall_segments
+from racesim.world import (
+    FrictionPatch,
+    Obstacle,
+    Rectangle,
+    World,
+    box_polygon,
+    footprint_is_free,
+    wall_segments,
+)
 
 
 def segment_lengths(segments):
@@ -73,3 +83,33 @@ def test_footprint_check():
     assert not footprint_is_free(grid, (0.6, 0.0, 0.0), car)  # the nose (0.6 + 0.45 m) is in the wall
     assert footprint_is_free(grid, (0.4, 0.0, np.pi), car)  # turned round, the nose points the other way
     assert not footprint_is_free(grid, (5.0, 5.0, 0.0), car)  # off the map
+
+
+def test_a_turned_rectangle_contains_its_inside():
+    # Centred at (1, 2), 2 m long along +y (turned 90 degrees), 1 m wide along x.
+    region = Rectangle(1.0, 2.0, 2.0, 1.0, math.pi / 2)
+    points = [(1.0, 2.9), (1.4, 2.0), (1.6, 2.0), (1.0, 3.1), (np.nan, 2.0)]
+    np.testing.assert_array_equal(region.contains(points), [True, True, False, False, False])
+    # Shrunk by 0.25 m on every side: 0.75 m along, 0.25 m across from the centre.
+    np.testing.assert_array_equal(region.contains([(1.0, 2.8), (1.2, 2.0), (1.3, 2.0)], margin=0.25), [0, 1, 0])
+    corners = region.corners()
+    np.testing.assert_allclose(
+        sorted(map(tuple, np.round(corners, 12))), [(0.5, 1.0), (0.5, 3.0), (1.5, 1.0), (1.5, 3.0)]
+    )
+    samples = region.sample(500, np.random.default_rng(0), margin=0.2)
+    assert region.contains(samples, margin=0.2).all()
+    assert np.ptp(samples[:, 1]) > 1.4 and np.ptp(samples[:, 0]) > 0.5  # spread over the shrunk 1.6 m x 0.6 m
+    with pytest.raises(ValueError, match="length and width must be positive"):
+        Rectangle(0.0, 0.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="narrower than twice the margin"):
+        region.sample(1, np.random.default_rng(0), margin=0.6)
+
+
+def test_the_floor_grips_with_the_patch_added_last():
+    world = World(box_room(6.0))
+    world.friction_patches["wet"] = FrictionPatch(Rectangle(0.0, 0.0, 2.0, 2.0), 0.2)
+    world.friction_patches["dusty"] = FrictionPatch(Rectangle(1.0, 0.0, 2.0, 2.0), 0.5)
+    friction = world.friction_at([(-0.5, 0.0), (0.5, 0.0), (1.5, 0.0), (2.5, 0.0)], default=0.7)
+    np.testing.assert_array_equal(friction, [0.2, 0.5, 0.5, 0.7])
+    with pytest.raises(ValueError, match="friction must be a positive number"):
+        FrictionPatch(Rectangle(0.0, 0.0, 1.0, 1.0), 0.0)
