@@ -23,10 +23,11 @@ import textwrap
 import time
 from pathlib import Path
 
+from experiments.pool import make_executor
 from experiments.results import PROJECT_ROOT
 from experiments.runner import run_episode
 from experiments.scenario import load_scenario
-from experiments.sweep import execute_run, load_sweep, make_executor
+from experiments.sweep import execute_run, load_sweep
 
 SCENARIO = PROJECT_ROOT / "scenarios" / "stata_disturbances.toml"
 SWEEP_RUNS = 12

@@ -2,13 +2,14 @@
 
     racelab run scenarios/default.toml [--seed N] [--out DIR] [--map PATH] [--figures]
     racelab sweep scenarios/sweeps/motion_noise.toml [--workers N | --scheduler tcp://host:8786]
+    racelab suite [--seeds 0-4] [--scenarios 'scenarios/*.toml'] [--real-data DIR | --no-real-data] [--out DIR]
     racelab figures results/default/20261213T214501Z_abc1234
     racelab record scenarios/default.toml --bag run.bag
     racelab replay run.bag --scenario scenarios/default.toml
     racelab bench
 
-Exit status: 0 on success, 1 when a run or some runs of a sweep failed, 2 for bad input (a scenario or sweep file
-that does not read, a missing map or results folder), 130 on Ctrl-C, 141 when the output pipe closes.
+Exit status: 0 on success, 1 when a run or some runs of a sweep or the suite failed, 2 for bad input (a scenario
+or sweep file that does not read, a missing map or results folder), 130 on Ctrl-C, 141 when the output pipe closes.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import time
 from pathlib import Path
 
 from experiments.bags import BagError
-from experiments.results import DEFAULT_RESULTS_DIR, git_state, is_run_dir, new_run_dir, write_run
+from experiments.results import DEFAULT_RESULTS_DIR, PROJECT_ROOT, git_state, is_run_dir, new_run_dir, write_run
 from experiments.tables import ScenarioError
 from localization.map import MapFileError, MapNotFoundError
 
@@ -124,16 +125,94 @@ def command_sweep(args):
     return EXIT_FAILED if failures or done < len(rows) else EXIT_OK
 
 
+def command_suite(args):
+    from experiments.figures import draw_suite_figures
+    from experiments.suite import (
+        DEFAULT_REAL_DATA,
+        DEFAULT_SEEDS,
+        find_real_logs,
+        markdown_table,
+        plan_suite,
+        run_suite,
+        scenario_files,
+    )
+
+    started = time.perf_counter()
+    seeds = DEFAULT_SEEDS if args.seeds is None else args.seeds
+    scenarios = scenario_files(args.scenarios)
+    if not scenarios:
+        raise UsageError(f"--scenarios {args.scenarios}: no scenario file matches")
+    if args.no_real_data:
+        logs = []
+    elif args.real_data is not None:
+        logs = find_real_logs(args.real_data, required=True)  # a folder without logs: FileNotFoundError, exit 2
+    else:
+        logs = find_real_logs(DEFAULT_REAL_DATA, required=False)
+        if not logs:
+            _say(args, f"no robot logs in {DEFAULT_REAL_DATA}: the suite runs the scenarios only")
+    out = Path(args.out) if args.out else Path(args.results) / "suite"
+    cases = plan_suite(scenarios, logs, seeds, out, say=lambda line: _say(args, line))
+    total = sum(len(case.runs) for case in cases)
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
+    _say(
+        args,
+        f"suite: {len(scenarios)} scenario(s) and {len(logs)} log(s) x {len(seeds)} seed(s) = {total} runs "
+        f"on {where}, into {out}",
+    )
+    bar = _progress_bar(args, total, "suite", "runs")
+    failures = []
+
+    def progress(done, count, name, status):
+        bar.update(done - bar.n)
+        if status == "failed":
+            failures.append(name)
+            bar.write(f"run {name} failed; its traceback is in {out / 'runs' / name / 'failed.json'}", sys.stderr)
+
+    with bar:
+        suite = run_suite(
+            cases,
+            out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=progress,
+            say=lambda line: None if args.quiet else bar.write(line, sys.stderr),
+        )
+    print(markdown_table(suite["cases"]), flush=True)
+    _say(args, f"tables in {out / 'suite.md'}, {out / 'suite.csv'} and {out / 'suite.json'}")
+    for path in draw_suite_figures(out):
+        _say(args, f"figure {path}")
+    done = sum(row["status"] == "done" for row in suite["runs"])
+    _say(args, f"{done} of {total} runs finished, {len(failures)} failed in this invocation")
+    _say(args, f"wall time of the command {time.perf_counter() - started:.1f} s")
+    return EXIT_FAILED if failures or done < total else EXIT_OK
+
+
+def _seeds(text):
+    """``--seeds``: ``0-4``, ``0,1,2`` or ``3``."""
+    from experiments.suite import parse_seeds
+
+    try:
+        return parse_seeds(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def command_figures(args):
-    from experiments.figures import draw_run_figures, draw_sweep_figures
+    from experiments.figures import draw_run_figures, draw_suite_figures, draw_sweep_figures
+    from experiments.suite import SUITE_FILE
 
     folder = Path(args.results_dir)
     if is_run_dir(folder):
         paths = draw_run_figures(folder, animation=not args.no_animation)
     elif (folder / "summary.csv").is_file():
         paths = draw_sweep_figures(folder)
+    elif (folder / SUITE_FILE).is_file():
+        paths = draw_suite_figures(folder)
     else:
-        raise UsageError(f"{folder}: neither a finished run (metrics.json, timeseries.csv) nor a sweep (summary.csv)")
+        raise UsageError(
+            f"{folder}: neither a finished run (metrics.json, timeseries.csv), a sweep (summary.csv) "
+            f"nor a suite ({SUITE_FILE})"
+        )
     for path in paths:
         print(path)
     return EXIT_OK
@@ -350,8 +429,29 @@ def build_parser():
     sweep.add_argument("--figures", action="store_true", help="also draw the sweep's figures")
     sweep.set_defaults(handler=command_sweep)
 
-    figures = commands.add_parser("figures", parents=[common], help="draw a run's or a sweep's figures")
-    figures.add_argument("results_dir", help="a run folder or a sweep folder")
+    suite = commands.add_parser(
+        "suite", parents=[common], help="the whole benchmark: every scenario and robot log over seeds, one table"
+    )
+    suite.add_argument("--seeds", type=_seeds, help="seeds, e.g. 0-4 or 0,3 (default 0-4)")
+    suite.add_argument(
+        "--scenarios",
+        default=str(PROJECT_ROOT / "scenarios" / "*.toml"),
+        metavar="GLOB",
+        help="scenario files to run (default: the project's scenarios/*.toml)",
+    )
+    real = suite.add_mutually_exclusive_group()
+    real.add_argument(
+        "--real-data", metavar="DIR", help="replay every CARMEN log of DIR (default: ../shared/data/carmen if there)"
+    )
+    real.add_argument("--no-real-data", action="store_true", help="run the scenarios only")
+    where = suite.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    where.add_argument("--scheduler", help="address of a Dask scheduler, e.g. tcp://host:8786")
+    suite.add_argument("--out", help="suite folder (default: RESULTS/suite)")
+    suite.set_defaults(handler=command_suite)
+
+    figures = commands.add_parser("figures", parents=[common], help="draw a run's, a sweep's or a suite's figures")
+    figures.add_argument("results_dir", help="a run folder, a sweep folder or a suite folder")
     figures.add_argument("--no-animation", action="store_true", help="skip the particle-cloud GIF of a run")
     figures.set_defaults(handler=command_figures)
 

@@ -7,6 +7,13 @@ The convergence rate is the seed report's: the convergence percentage (particles
 when a disturbance scatters the cloud; for each dip, the slope from its lowest point to its first return to 100 %
 is a rate in %/s, and the rate of the run is their average. Dips shallower than :data:`DIP_MIN_DEPTH_PCT` are the
 filter's everyday jitter, not a scattering, and are not counted.
+
+The lost detector is scored against the truth: the filter *is* lost while its position error is above
+:data:`LOST_ERROR_M`, and *says* it is lost while the time series' ``lost_detected`` column is 1. The detection
+recall is the share of the lost time it says so, the false alarm rate the share of the tracking time it says so,
+and the detection delay the time from losing the pose to the first flag. Every share is of time, each sample
+holding until the next one (as in :func:`time_above_pct`); samples without a ground truth are left out. A run
+whose time series has no ``lost_detected`` column gets NaN for all three.
 """
 
 from __future__ import annotations
@@ -25,6 +32,8 @@ RECONVERGED_HOLD_S = 1.0
 """... and stays below it for this long (or until the run ends)."""
 DIP_MIN_DEPTH_PCT = 10.0
 """Convergence dips shallower than this many percentage points are not counted in the convergence rate."""
+FLAG_THRESHOLD = 0.5
+"""A ``lost_detected`` value above this is a flag (the column holds 0 or 1)."""
 FULL_PCT = 100.0 - 1e-9
 
 
@@ -136,6 +145,194 @@ def reconvergence_time(t, error_xy, start, threshold=RECONVERGED_ERROR_M, hold=R
     return None
 
 
+def _held_durations(t):
+    """How long each sample holds, s: until the next sample (the last one holds for 0 s)."""
+    t = np.asarray(t, dtype=float)
+    return np.append(np.diff(t), 0.0) if t.size else np.zeros(0)
+
+
+def _lost_and_flagged(t, error_xy, lost_detected, lost_error):
+    """``(t, durations, lost, flagged)`` over the samples with a ground truth; None without a detector column."""
+    if lost_detected is None:
+        return None
+    t = np.asarray(t, dtype=float)
+    error = np.asarray(error_xy, dtype=float)
+    flags = np.asarray(lost_detected, dtype=float)
+    if flags.shape != t.shape or error.shape != t.shape:
+        raise ValueError(f"t, error_xy and lost_detected differ in shape: {t.shape}, {error.shape}, {flags.shape}")
+    durations = _held_durations(t)
+    known = np.isfinite(error)
+    return t[known], durations[known], error[known] > lost_error, flags[known] > FLAG_THRESHOLD
+
+
+def detection_recall(t, error_xy, lost_detected, lost_error=LOST_ERROR_M):
+    """Percentage of the time the filter is lost during which its lost detector says so.
+
+    Parameters
+    ----------
+    t : array_like, shape (T,)
+        Sample times, s, increasing. Each sample holds until the next one.
+    error_xy : array_like, shape (T,)
+        Position error of the estimate, m (NaN where there is no ground truth: left out).
+    lost_detected : array_like of 0 or 1, shape (T,), or None
+        The lost detector's flag at each sample; None when the run has no such column.
+    lost_error : float
+        The filter is lost while ``error_xy`` is above this, m.
+
+    Returns
+    -------
+    float
+        %, in ``[0, 100]``; NaN without a detector column or when the filter is never lost.
+    """
+    split = _lost_and_flagged(t, error_xy, lost_detected, lost_error)
+    if split is None:
+        return math.nan
+    _, durations, lost, flagged = split
+    lost_time = float(np.sum(durations[lost]))
+    return 100.0 * float(np.sum(durations[lost & flagged])) / lost_time if lost_time > 0 else math.nan
+
+
+def false_alarm_pct(t, error_xy, lost_detected, lost_error=LOST_ERROR_M):
+    """Percentage of the time the filter is tracking (error at or below ``lost_error``) that it says it is lost.
+
+    Parameters are those of :func:`detection_recall`.
+
+    Returns
+    -------
+    float
+        %, in ``[0, 100]``; NaN without a detector column or when the filter never tracks.
+    """
+    split = _lost_and_flagged(t, error_xy, lost_detected, lost_error)
+    if split is None:
+        return math.nan
+    _, durations, lost, flagged = split
+    tracking_time = float(np.sum(durations[~lost]))
+    return 100.0 * float(np.sum(durations[~lost & flagged])) / tracking_time if tracking_time > 0 else math.nan
+
+
+def _stretches(flags):
+    """``(first, last)`` indices, inclusive, of each run of consecutive true values of ``flags``, in order."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(flags, dtype=np.int8), [0]])))
+    return [(int(first), int(end) - 1) for first, end in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def detection_delays(t, error_xy, lost_detected, lost_error=LOST_ERROR_M):
+    """Per lost episode, the time from its first lost sample to the first flag in it, s (0 if already flagged).
+
+    Parameters are those of :func:`detection_recall`.
+
+    Returns
+    -------
+    list of float or None
+        One per lost episode (a stretch of consecutive samples above ``lost_error``; samples without a ground
+        truth are skipped), in time order; None for an episode the detector never flags (a flag after the filter
+        has recovered is a false alarm, not a late detection). Empty without a detector column.
+    """
+    split = _lost_and_flagged(t, error_xy, lost_detected, lost_error)
+    if split is None:
+        return []
+    times, _, lost, flagged = split
+    delays = []
+    for first, last in _stretches(lost):
+        hits = np.flatnonzero(flagged[first : last + 1])
+        delays.append(float(times[first + hits[0]] - times[first]) if hits.size else None)
+    return delays
+
+
+def detection_delay(t, error_xy, lost_detected, lost_error=LOST_ERROR_M):
+    """Mean of :func:`detection_delays` over the episodes that were flagged, s; NaN if none was."""
+    found = [d for d in detection_delays(t, error_xy, lost_detected, lost_error) if d is not None]
+    return float(np.mean(found)) if found else math.nan
+
+
+def relocalisation_time(t, error_xy, end_s, threshold=RECONVERGED_ERROR_M, hold=RECONVERGED_HOLD_S):
+    """Seconds from the end of a kidnap until the error is below ``threshold`` and stays there for ``hold``.
+
+    Parameters
+    ----------
+    t, error_xy : array_like, shape (T,)
+        s and m.
+    end_s : float
+        When the kidnap ended (the car was put down), s.
+    threshold : float
+        m.
+    hold : float
+        s; a run that ends below the threshold sooner than ``hold`` after it got there counts as relocalised.
+
+    Returns
+    -------
+    float
+        s, 0.0 if the error never rose above the threshold; NaN if it never came back below it for ``hold``.
+    """
+    seconds = reconvergence_time(t, error_xy, end_s, threshold, hold)
+    return math.nan if seconds is None else seconds
+
+
+def time_weighted_mean(t, values, mask=None):
+    """Mean of ``values`` over time, each sample holding until the next, over the samples where ``mask`` is true.
+
+    Parameters
+    ----------
+    t, values : array_like, shape (T,)
+        s, and the quantity (NaN samples are left out).
+    mask : array_like of bool, shape (T,), optional
+        Which samples count (all by default).
+
+    Returns
+    -------
+    float
+        In the unit of ``values``; NaN when no time counts. A single sample is its own mean.
+    """
+    t = np.asarray(t, dtype=float)
+    values = np.asarray(values, dtype=float)
+    keep = np.isfinite(values) if mask is None else np.isfinite(values) & np.asarray(mask, dtype=bool)
+    if t.size == 1:
+        return float(values[0]) if keep[0] else math.nan
+    weights = _held_durations(t)[keep]
+    if not weights.sum() > 0:
+        return math.nan
+    return float(np.sum(weights * values[keep]) / weights.sum())
+
+
+def detection_metrics(timeseries):
+    """The lost detector's metrics of a run, from its time-series columns (NaN where a column is missing).
+
+    Parameters
+    ----------
+    timeseries : mapping of str to ndarray, shape (T,)
+        ``t`` and ``error_xy_m``; the detector's ``health`` (in ``[0, 1]``) and ``lost_detected`` (0 or 1) and the
+        filter's ``num_particles`` when the run recorded them.
+
+    Returns
+    -------
+    dict
+        ``detection_recall_pct``, ``false_alarm_pct`` (%), ``detection_delay_s`` (s), ``lost_episodes`` and
+        ``missed_episodes`` (counts, None without a detector column), ``health_tracking`` and ``health_lost``
+        (time-weighted mean health while tracking and while lost) and ``mean_num_particles``.
+    """
+    t = np.asarray(timeseries["t"], dtype=float)
+    error = np.asarray(timeseries["error_xy_m"], dtype=float)
+    flags = timeseries.get("lost_detected")
+    delays = detection_delays(t, error, flags)
+    health = timeseries.get("health")
+    particles = timeseries.get("num_particles")
+    if health is None:
+        health_tracking = health_lost = math.nan
+    else:
+        health_tracking = time_weighted_mean(t, health, np.isfinite(error) & (error <= LOST_ERROR_M))
+        health_lost = time_weighted_mean(t, health, np.isfinite(error) & (error > LOST_ERROR_M))
+    return {
+        "detection_recall_pct": detection_recall(t, error, flags),
+        "false_alarm_pct": false_alarm_pct(t, error, flags),
+        "detection_delay_s": detection_delay(t, error, flags),
+        "lost_episodes": None if flags is None else len(delays),
+        "missed_episodes": None if flags is None else sum(d is None for d in delays),
+        "health_tracking": health_tracking,
+        "health_lost": health_lost,
+        "mean_num_particles": math.nan if particles is None else time_weighted_mean(t, particles),
+    }
+
+
 def episode_metrics(timeseries, disturbances, collisions, sim_s, wall_s):
     """The ``metrics.json`` dictionary of a run.
 
@@ -145,7 +342,9 @@ def episode_metrics(timeseries, disturbances, collisions, sim_s, wall_s):
     Parameters
     ----------
     timeseries : mapping of str to ndarray, shape (T,)
-        The runner's columns (``t``, ``error_xy_m``, ``error_theta_deg``, ``convergence_pct``, ...).
+        The runner's columns (``t``, ``error_xy_m``, ``error_theta_deg``, ``convergence_pct``, ...; the lost
+        detector's ``health`` and ``lost_detected`` and ``num_particles`` when present, see
+        :func:`detection_metrics`).
     disturbances : list of dict
         ``{"kind", "start_s", "end_s"}``.
     collisions : list of dict
@@ -165,6 +364,7 @@ def episode_metrics(timeseries, disturbances, collisions, sim_s, wall_s):
             "mean_convergence_pct": float(convergence.mean()),
             "convergence_rate_pct_per_s": convergence_rate(t, convergence),
             "convergence_dips": len(convergence_dips(t, convergence)),
+            **detection_metrics(timeseries),
         }
     )
     return {
@@ -180,10 +380,13 @@ def _error_metrics(t, error, heading, disturbances):
     """The metrics against the ground truth, over the scans that have one (all None when none has: a bag)."""
     known = np.isfinite(error)
     names = ("rmse_xy_m", "rmse_theta_deg", "p95_xy_m", "max_xy_m", "final_xy_m", "reconvergence_s", "lost", "lost_pct")
+    kidnaps = [d for d in disturbances if d["kind"] == "kidnap"]
     if not known.any():
-        return {**dict.fromkeys(names), "longest_lost_s": None}
+        return {**dict.fromkeys(names), "longest_lost_s": None, "kidnaps": len(kidnaps), "relocalisation_s": None}
     t, error, heading = t[known], error[known], heading[known]
     lost_for = longest_run_above(t, error, LOST_ERROR_M)
+    relocalisations = [relocalisation_time(t, error, d["end_s"]) for d in kidnaps]
+    slowest = max(relocalisations) if relocalisations and not np.isnan(relocalisations).any() else math.nan
     return {
         "rmse_xy_m": rmse(error),
         "rmse_theta_deg": rmse(heading),
@@ -197,4 +400,6 @@ def _error_metrics(t, error, heading, disturbances):
         "lost": bool(lost_for > LOST_DURATION_S),
         "longest_lost_s": lost_for,
         "lost_pct": time_above_pct(t, error, LOST_ERROR_M),
+        "kidnaps": len(kidnaps),
+        "relocalisation_s": slowest,  # the slowest; NaN if one never happened, or without a kidnap (see kidnaps)
     }

@@ -23,6 +23,7 @@ import io
 import json
 import math
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 from experiments.bags import ReplayOptions, ReplaySource, open_bag, replay_bag
@@ -102,18 +103,68 @@ def lidar_and_odometry(bag: Path, scan_topic: str = "/scan", odom_topic: str = "
     return range_max, longest
 
 
+@dataclass(frozen=True)
+class LogReplay:
+    """An imported log, replayed with the filter's defaults and what the data says about the robot.
+
+    Attributes
+    ----------
+    name : str
+        The log's name (:func:`log_name`).
+    log : str
+        The CARMEN log it was imported from.
+    bag, map_yaml : pathlib.Path
+        The imported ROS 2 bag and map.
+    lidar_max_range : float
+        The lidar's maximum range, m (the largest ``range_max`` of its scans).
+    max_odometry_dt : float
+        The longest interval one odometry message is integrated over, s: the filter's default, or the log's
+        longest odometry gap rounded up to 10 ms when that is longer.
+    """
+
+    name: str
+    log: str
+    bag: Path
+    map_yaml: Path
+    lidar_max_range: float
+    max_odometry_dt: float
+
+    def config(self) -> FilterConfig:
+        """The filter's defaults with the lidar's maximum range."""
+        return FilterConfig().replace(source=self.log, max_range=self.lidar_max_range)
+
+    def options(self) -> ReplayOptions:
+        return ReplayOptions(max_odometry_dt=self.max_odometry_dt)
+
+    def source(self, seed: int) -> ReplaySource:
+        """The replay's source for the run folder: its ``resolved_toml()`` is the replay's settings."""
+        return ReplaySource.of(self.bag, self.map_yaml, self.config(), seed, self.options())
+
+    def replay(self, seed: int = 0):
+        """Replay the bag with the filter's generator seeded from ``seed``; the EpisodeRecord."""
+        config, options = self.config(), self.options()
+        return replay_bag(
+            self.bag, load_map(self.map_yaml), config, seed=seed, options=options, source=self.source(seed)
+        )
+
+
+def prepare_log(log: Path, dataset_dir: Path) -> LogReplay:
+    """Import ``log`` into ``dataset_dir`` unless it is there already, and read the robot's lidar and odometry."""
+    dataset = prepare_dataset(Path(log), Path(dataset_dir))
+    bag, map_yaml = dataset / "bag", dataset / "map.yaml"
+    range_max, longest_gap = lidar_and_odometry(bag)
+    max_dt = max(DEFAULT_MAX_DT, math.ceil(longest_gap * 100) / 100)
+    return LogReplay(log_name(Path(log)), str(log), bag, map_yaml, range_max, max_dt)
+
+
 def benchmark_log(log: Path, out_dir: Path, seed: int = 0, say=print) -> dict:
     """Import (once) and replay one log with the filter's defaults; its table row. ``say`` hears what is done."""
     name = log_name(log)
     say(f"{name}: importing {log} (once)")
-    dataset = prepare_dataset(log, out_dir / name / "dataset")
-    bag, map_yaml = dataset / "bag", dataset / "map.yaml"
-    range_max, longest_gap = lidar_and_odometry(bag)
-    config = FilterConfig().replace(source=str(log), max_range=range_max)
-    options = ReplayOptions(max_odometry_dt=max(DEFAULT_MAX_DT, math.ceil(longest_gap * 100) / 100))
+    replay = prepare_log(log, out_dir / name / "dataset")
+    range_max = replay.lidar_max_range
     say(f"{name}: replaying with the filter's defaults, lidar max range {range_max:g} m")
-    source = ReplaySource.of(bag, map_yaml, config, seed, options)
-    record = replay_bag(bag, load_map(map_yaml), config, seed=seed, options=options, source=source)
+    record = replay.replay(seed)
     metrics = record.metrics()
     write_run(record, metrics, out_dir / name / "replay")
     return {
@@ -129,7 +180,7 @@ def benchmark_log(log: Path, out_dir: Path, seed: int = 0, say=print) -> dict:
         "realtime_factor": metrics["realtime_factor"],
         "log_duration_s": metrics["sim_s"],
         "lidar_max_range_m": range_max,
-        "max_odometry_dt_s": options.max_odometry_dt,
+        "max_odometry_dt_s": replay.max_odometry_dt,
         "warnings": len(record.warnings),
     }
 

@@ -17,35 +17,31 @@ A sweep file (``scenarios/sweeps/*.toml``):
 
 Each combination with each seed is one run, built by applying the values to the base scenario's table and reading
 it through the same strict loader (so a bad key or value is an error before anything runs). Runs execute on a
-local process pool (``workers``) or on a Dask cluster (``scheduler``, through ``dask.distributed``); each worker
-returns its record and the parent writes it at once into ``runs/<name>/`` (a temporary folder renamed into place),
-so a crash or Ctrl-C loses only the runs in flight and re-running the sweep skips the finished ones. A run that
-raises is recorded in ``runs/<name>/failed.json`` with its traceback and retried by the next invocation; the sweep
-goes on. ``summary.csv`` has one row per run: its grid values, seed, status and scalar metrics; ``sweep.json`` names
-the sweep, its base scenario and its grid keys.
+local process pool (``workers``) or on a Dask cluster (``scheduler``, through ``dask.distributed``) with
+:func:`experiments.pool.run_tasks`: each worker returns its record and the parent writes it at once into
+``runs/<name>/`` (a temporary folder renamed into place), so a crash or Ctrl-C loses only the runs in flight and
+re-running the sweep skips the finished ones. A run that raises is recorded in ``runs/<name>/failed.json`` with its
+traceback and retried by the next invocation; the sweep goes on. ``summary.csv`` has one row per run: its grid
+values, seed, status and scalar metrics; ``sweep.json`` names the sweep, its base scenario and its grid keys.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import copy
 import csv
 import io
 import itertools
 import json
 import math
-import multiprocessing
-import shutil
-import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from experiments.results import METRICS_FILE, dumps_json, write_atomically, write_run
+from experiments.pool import execute_task, run_status, run_tasks
+from experiments.results import METRICS_FILE, dumps_json, write_atomically
 from experiments.runner import run_episode
 from experiments.scenario import scenario_from_table
 from experiments.tables import ScenarioError, TableReader, flatten, read_toml
 
-FAILED_FILE = "failed.json"
 SWEEP_FILE = "sweep.json"
 """Next to ``summary.csv``: the sweep's name, file, base scenario and grid keys."""
 
@@ -61,6 +57,18 @@ class RunSpec:
     source: str
     base_dir: str
     default_name: str
+
+    def scenario(self):
+        """The run's :class:`~experiments.scenario.Scenario`, read through the strict loader."""
+        return scenario_from_table(self.table, self.source, self.base_dir, self.default_name)
+
+    def run(self):
+        """Run it in closed loop: its :class:`~experiments.runner.EpisodeRecord`."""
+        return run_episode(self.scenario(), self.seed)
+
+    def about(self):
+        """What the run is, for its ``failed.json``: grid values and seed."""
+        return {"values": self.values, "seed": self.seed}
 
 
 @dataclass(frozen=True)
@@ -147,55 +155,8 @@ def load_sweep(path):
     return Sweep(name=name, source=str(path), keys=keys, runs=tuple(runs))
 
 
-def execute_run(spec):
-    """Run one sweep point in a worker; returns ``("done", record, metrics)`` or ``("failed", traceback text)``."""
-    try:
-        import numba
-
-        numba.set_num_threads(1)  # one run per core: a parallel kernel would fight the other workers
-        scenario = scenario_from_table(spec.table, spec.source, spec.base_dir, spec.default_name)
-        record = run_episode(scenario, spec.seed)
-        return ("done", record, record.metrics())
-    except Exception:
-        return ("failed", traceback.format_exc())
-
-
-def _store(outcome, spec, runs_dir, command):
-    """Write a finished or failed run into ``runs_dir/<name>`` through a temporary folder and a rename."""
-    final = runs_dir / spec.name
-    temporary = runs_dir / f".{spec.name}.tmp"
-    shutil.rmtree(temporary, ignore_errors=True)
-    if outcome[0] == "done":
-        _, record, metrics = outcome
-        write_run(record, metrics, temporary, command)
-    else:
-        temporary.mkdir(parents=True)
-        failure = {"values": spec.values, "seed": spec.seed, "traceback": outcome[1]}
-        write_atomically(temporary / FAILED_FILE, dumps_json(failure))
-    shutil.rmtree(final, ignore_errors=True)
-    temporary.rename(final)
-
-
-def make_executor(workers=None, scheduler=None):
-    """A concurrent.futures executor and the function that closes it.
-
-    A local pool of ``workers`` spawned processes, or, with a ``scheduler`` address, the executor of a
-    ``dask.distributed`` client of that cluster.
-    """
-    if scheduler is not None:
-        from distributed import Client
-
-        client = Client(scheduler)
-        executor = client.get_executor(pure=False)
-
-        def close():
-            executor.shutdown(wait=True)
-            client.close()
-
-        return executor, close
-    context = multiprocessing.get_context("spawn")
-    pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers or 1, mp_context=context)
-    return pool, lambda: pool.shutdown(wait=True, cancel_futures=True)
+execute_run = execute_task
+"""Run one sweep point in a worker: :func:`experiments.pool.execute_task`."""
 
 
 def run_sweep(sweep, out_dir, workers=None, scheduler=None, progress=None, command=None):
@@ -217,27 +178,8 @@ def run_sweep(sweep, out_dir, workers=None, scheduler=None, progress=None, comma
     runs_dir.mkdir(parents=True, exist_ok=True)
     about = {"name": sweep.name, "source": sweep.source, "base": sweep.runs[0].source, "keys": list(sweep.keys)}
     write_atomically(out_dir / SWEEP_FILE, dumps_json({**about, "runs": len(sweep.runs)}))
-    todo = [spec for spec in sweep.runs if not (runs_dir / spec.name / METRICS_FILE).is_file()]
-    total, done = len(sweep.runs), len(sweep.runs) - len(todo)
-    if progress is not None:
-        progress(done, total, None, None)
     try:
-        if todo:
-            executor, close = make_executor(workers, scheduler)
-            try:
-                futures = {executor.submit(execute_run, spec): spec for spec in todo}
-                for future in concurrent.futures.as_completed(futures):
-                    spec = futures[future]
-                    try:
-                        outcome = future.result()
-                    except Exception:  # the worker itself died (killed, out of memory): record it and go on
-                        outcome = ("failed", traceback.format_exc())
-                    _store(outcome, spec, runs_dir, command)
-                    done += 1
-                    if progress is not None:
-                        progress(done, total, spec.name, outcome[0])
-            finally:
-                close()
+        run_tasks(sweep.runs, runs_dir, workers, scheduler, progress, command)
     finally:
         rows = summary_rows(sweep, runs_dir)
         write_atomically(out_dir / "summary.csv", summary_csv(sweep, rows))
@@ -248,16 +190,10 @@ def summary_rows(sweep, runs_dir):
     """One dict per run of the sweep: name, grid values, seed, status and the scalar metrics."""
     rows = []
     for spec in sweep.runs:
-        row = {"run": spec.name, **spec.values, "seed": spec.seed}
-        metrics_file = runs_dir / spec.name / METRICS_FILE
-        if metrics_file.is_file():
-            metrics = json.loads(metrics_file.read_text())
-            row["status"] = "done"
+        row = {"run": spec.name, **spec.values, "seed": spec.seed, "status": run_status(runs_dir / spec.name)}
+        if row["status"] == "done":
+            metrics = json.loads((runs_dir / spec.name / METRICS_FILE).read_text())
             row.update({k: v for k, v in metrics.items() if isinstance(v, (int, float, bool)) or v is None})
-        elif (runs_dir / spec.name / FAILED_FILE).is_file():
-            row["status"] = "failed"
-        else:
-            row["status"] = "pending"
         rows.append(row)
     return rows
 
@@ -271,11 +207,11 @@ def summary_csv(sweep, rows):
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({c: _csv_cell(row.get(c)) for c in columns})
+        writer.writerow({c: csv_cell(row.get(c)) for c in columns})
     return buffer.getvalue()
 
 
-def _csv_cell(value):
+def csv_cell(value):
     """Lists as JSON, missing values and non-finite numbers as empty cells."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return ""

@@ -10,9 +10,16 @@
 ``particles.gif``           the particle cloud following the car (``animation=True``)
 ==========================  ===========================================================================
 
+When the run's time series has a ``health`` column, ``convergence`` has a second panel on its time axis: the health
+score, the spans the lost detector flags and the spans the pose is truly lost (:mod:`experiments.figures.health`).
+:func:`experiments.figures.converged_but_lost.converged_but_lost_figure` (the convergence percentage, the error and
+the health of one run, showing whether a tight cloud is in the wrong place) is not drawn here;
+``docs/figures/converged_but_lost.py`` draws it for the README.
+
 :func:`draw_sweep_figures` writes into ``<sweep>/figures/`` a heat map (``heatmap_<metric>``) of each error metric
 averaged over seeds across the first two grid keys, and its mean and spread across seeds against each grid key
-(``seeds_<metric>``). Static figures are saved as PNG (150 dpi) and PDF.
+(``seeds_<metric>``). :func:`draw_suite_figures` writes into ``<suite>/figures/`` each case's position error per
+seed (``case_<case>``) and the suite's summary (``summary``). Static figures are saved as PNG (150 dpi) and PDF.
 
 Figures are built on matplotlib's Agg canvas without pyplot, so they draw on a headless machine and in worker
 processes; matplotlib is imported inside the functions only.
@@ -98,4 +105,32 @@ def draw_sweep_figures(sweep_dir, metrics=SWEEP_METRICS):
         if heatmap is not None:
             paths += save_figure(heatmap, out, f"heatmap_{metric}")
         paths += save_figure(seeds_figure(summary, metric), out, f"seeds_{metric}")
+    return paths
+
+
+def draw_suite_figures(suite_dir):
+    """Draw the figures of a suite from its ``suite.json`` into ``suite_dir/figures/``.
+
+    Parameters
+    ----------
+    suite_dir : path
+        A folder written by :func:`experiments.suite.run_suite`.
+
+    Returns
+    -------
+    list of Path
+        The files written: ``case_<case>`` for each case with a finished run, and ``summary``.
+    """
+    from experiments.figures.style import save_figure
+    from experiments.figures.suite import case_figure, summary_figure
+    from experiments.suite import read_suite
+
+    suite = read_suite(suite_dir)
+    out = Path(suite_dir) / FIGURES_DIR
+    paths = []
+    for entry in suite["cases"]:
+        if entry["done"]:
+            paths += save_figure(case_figure(suite, entry["case"]), out, f"case_{entry['case'].replace('/', '_')}")
+    if suite["cases"]:
+        paths += save_figure(summary_figure(suite), out, "summary")
     return paths

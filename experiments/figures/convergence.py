@@ -1,7 +1,10 @@
 """The seed report's Figures 1 and 2: the convergence percentage over time, and the slopes of its recoveries.
 
 Figure 1 (:func:`convergence_figure`) is the percentage of particles within the convergence radius (0.1 m) of their
-mean, with each disturbance marked. Figure 2 (:func:`slopes_figure`) adds, for each dip of
+mean, with each disturbance marked. That percentage measures how tight the cloud is, not whether it is in the right
+place, so when the run recorded a health score the figure has a second panel on the same time axis
+(:func:`experiments.figures.health.draw_health_panel`): the health, the spans the lost detector flags and the spans
+the pose is truly lost. Figure 2 (:func:`slopes_figure`) adds, for each dip of
 :func:`experiments.metrics.convergence_dips`, the segment from its lowest point to its return to 100 % and its
 slope, whose average is the run's convergence rate.
 """
@@ -12,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from experiments.figures.health import draw_health_panel, has_health
 from experiments.figures.style import HIGHLIGHT, SERIES, figure_legend, format_number, new_figure, run_label, styled
 from experiments.figures.time_axis import mark_disturbances, time_range, title_pad
 from experiments.metrics import DIP_MIN_DEPTH_PCT, convergence_dips, convergence_slopes
@@ -49,11 +53,10 @@ def convergence_radius_m(run):
     return float(run.settings.get("filter", {}).get("convergence_radius", DEFAULT_RADIUS_M))
 
 
-def _convergence_axes(run, figure, curve_alpha=1.0):
-    """Axes with the convergence curve and the disturbances; returns ``(axes, label_rows, radius_m)``."""
+def _convergence_axes(run, axes, curve_alpha=1.0, xlabel=True):
+    """Draw the convergence curve and the disturbances on ``axes``; returns ``(axes, label_rows, radius_m)``."""
     radius = convergence_radius_m(run)
     t_range = time_range(run)
-    axes = figure.add_subplot()
     axes.plot(
         run.timeseries["t"],
         run.timeseries["convergence_pct"],
@@ -65,7 +68,8 @@ def _convergence_axes(run, figure, curve_alpha=1.0):
     rows = mark_disturbances(axes, run.events.get("disturbances", []), t_range)
     axes.set_xlim(t_range)
     axes.set_ylim(0.0, 104.0)
-    axes.set_xlabel("time (s)")
+    if xlabel:
+        axes.set_xlabel("time (s)")
     axes.set_ylabel(f"particles within {radius:g} m of their mean (%)")
     return axes, rows, radius
 
@@ -73,6 +77,11 @@ def _convergence_axes(run, figure, curve_alpha=1.0):
 @styled
 def convergence_figure(run):
     """The seed report's Figure 1 for a run: convergence percentage over time, disturbances marked.
+
+    When the run's time series has a ``health`` column, a second panel under it, sharing the time axis, has the
+    health score (0 to 1), the spans the lost detector flags the pose (shaded) and the spans the position error is
+    above :data:`experiments.metrics.LOST_ERROR_M` (a strip under the curve), with the legend below the figure;
+    without one (an older result folder) the figure is the convergence panel alone.
 
     Parameters
     ----------
@@ -82,8 +91,16 @@ def convergence_figure(run):
     -------
     matplotlib.figure.Figure
     """
-    figure = new_figure(9.0, 3.8)
-    axes, rows, radius = _convergence_axes(run, figure)
+    if has_health(run):
+        figure = new_figure(9.0, 6.6)
+        axes, health = figure.subplots(2, 1, sharex=True, height_ratios=(3.0, 2.0))
+        axes, rows, radius = _convergence_axes(run, axes, xlabel=False)
+        panels = draw_health_panel(health, run, time_range(run))
+        health.set_xlabel("time (s)")
+        figure_legend(figure, *panels, ncol=2)
+    else:
+        figure = new_figure(9.0, 3.8)
+        axes, rows, radius = _convergence_axes(run, figure.add_subplot())
     mean = float(np.mean(run.timeseries["convergence_pct"])) if run.timeseries["t"].size else float("nan")
     axes.set_title(
         f"Convergence within {radius:g} m under disturbances: {run_label(run)} (mean {format_number(mean)} %)",
@@ -107,7 +124,7 @@ def slopes_figure(run):
     matplotlib.figure.Figure
     """
     figure = new_figure(9.0, 3.8)
-    axes, rows, _ = _convergence_axes(run, figure, curve_alpha=0.55)
+    axes, rows, _ = _convergence_axes(run, figure.add_subplot(), curve_alpha=0.55)
     slopes = dip_slopes(run.timeseries["t"], run.timeseries["convergence_pct"])
     for i, dip in enumerate(slopes):
         axes.plot(

@@ -29,6 +29,10 @@ HIGHLIGHT = "#D55E00"
 """Slopes, collisions and other marks that must stand out: Okabe-Ito vermillion."""
 BAND = "#56B4E9"
 """The filter's own uncertainty band: Okabe-Ito sky blue."""
+LOST_FLAGGED = "#D55E00"
+"""Spans the filter's lost detector flags the pose: Okabe-Ito vermillion, shaded."""
+TRULY_LOST = "#000000"
+"""Spans the position error is above :data:`experiments.metrics.LOST_ERROR_M` (the truth): black."""
 CYCLE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442", "#000000")
 """Colours of the lines of one plot, in order: the Okabe-Ito palette."""
 DISTURBANCE_COLOURS = {
@@ -108,10 +112,11 @@ def save_figure(figure, directory, stem):
     return paths
 
 
-def figure_legend(figure, *axes):
+def figure_legend(figure, *axes, ncol=4):
     """One legend for the figure below its axes (outside them, so it hides no data), from the axes' labels.
 
-    Scatter plots (particles drawn as dots of a pixel or two) get a readable marker in the legend.
+    Scatter plots (particles drawn as dots of a pixel or two) get a readable marker in the legend. The entries go
+    in up to ``ncol`` columns.
     """
     from matplotlib.collections import PathCollection
 
@@ -122,7 +127,7 @@ def figure_legend(figure, *axes):
                 handles.append(handle)
                 labels.append(label)
     if handles:
-        legend = figure.legend(handles, labels, loc="outside lower center", ncol=min(len(handles), 4), frameon=False)
+        legend = figure.legend(handles, labels, loc="outside lower center", ncol=min(len(handles), ncol), frameon=False)
         for handle in legend.legend_handles:
             if isinstance(handle, PathCollection):
                 handle.set_sizes([20.0])

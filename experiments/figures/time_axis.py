@@ -3,10 +3,13 @@
 Each disturbance is a shaded span from its start to its end (with a line at the start, so that a short one stays
 visible), or a dashed line for an instantaneous one (a kidnap, a reinitialisation). Labels (the disturbance's
 kind, on a patch of the kind's colour) sit above the axes, staggered over up to :data:`LABEL_LEVELS` rows (and
-moved sideways beyond that) when neighbours would overlap.
+moved sideways beyond that) when neighbours would overlap. :func:`held_intervals` turns a per-sample flag into the
+time spans it holds, each sample until the next one, as the metrics count time.
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 from experiments.figures.style import disturbance_colour
 
@@ -104,6 +107,33 @@ def mark_disturbances(axes, disturbances, t_range, labels=True):
                 clip_on=False,
             )
     return max(level for _, level in layout) + 1 if labels else 0
+
+
+def held_intervals(t, mask):
+    """The time intervals over which ``mask`` holds, each sample holding until the next one.
+
+    As in :func:`experiments.metrics.time_above_pct`: a stretch of consecutive true samples ``first..last`` covers
+    ``[t[first], t[last + 1]]``, or ends at ``t[last]`` when it reaches the last sample (which holds for 0 s).
+
+    Parameters
+    ----------
+    t : array_like, shape (T,)
+        Sample times, s, increasing.
+    mask : array_like of bool, shape (T,)
+
+    Returns
+    -------
+    list of (float, float)
+        ``(start, end)`` of each interval, s, in time order.
+    """
+    t = np.asarray(t, dtype=float)
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != t.shape:
+        raise ValueError(f"t and mask differ in shape: {t.shape}, {mask.shape}")
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [
+        (float(t[first]), float(t[min(end, t.size - 1)])) for first, end in zip(edges[::2], edges[1::2], strict=True)
+    ]
 
 
 def title_pad(label_rows):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import json
 
@@ -14,12 +15,13 @@ import experiments.figures.style
 import experiments.runner
 import racesim.simulator
 from experiments.figures import draw_run_figures, draw_sweep_figures
-from experiments.figures.convergence import slopes_figure
+from experiments.figures.converged_but_lost import converged_but_lost_figure, worst_converged_but_lost
+from experiments.figures.convergence import convergence_figure, slopes_figure
 from experiments.figures.heatmap import heatmap_figure
 from experiments.figures.seeds import seeds_figure
 from experiments.figures.style import PNG_DPI, format_number
 from experiments.figures.sweep_summary import read_summary
-from experiments.figures.time_axis import LABEL_FONT_PT, label_layout
+from experiments.figures.time_axis import LABEL_FONT_PT, held_intervals, label_layout
 from experiments.figures.trajectory import trajectory_figure
 from experiments.results import RunResult, load_run, write_run
 from experiments.runner import run_episode
@@ -134,6 +136,158 @@ def test_a_run_without_dips_says_so(tmp_path):
     assert not [line for line in axes.lines if line.get_gid() == "dip-slope"]
     assert [text.get_text() for text in axes.texts if text.get_gid() == "no-dips"]
     assert "no convergence rate" in axes.get_title()
+
+
+def by_gid(artists, gid):
+    return [artist for artist in artists if artist.get_gid() == gid]
+
+
+def span_extents(axes, gid):
+    """``(start, end)`` of each bar of the one broken_barh collection with ``gid`` on ``axes``."""
+    (collection,) = by_gid(axes.collections, gid)
+    return [(float(path.vertices[:, 0].min()), float(path.vertices[:, 0].max())) for path in collection.get_paths()]
+
+
+def legend_texts(figure):
+    return [text.get_text() for legend in figure.legends for text in legend.get_texts()]
+
+
+def without_health(run):
+    """``run`` as an older result folder reads: no health, lost detector or particle count columns."""
+    columns = {k: v for k, v in run.timeseries.items() if k not in ("health", "lost_detected", "num_particles")}
+    return dataclasses.replace(run, timeseries=columns)
+
+
+def detector_run(path, num_particles=200.0):
+    """10 s at 10 Hz: truly lost (1 m off) from 2.5 s to 5.0 s, flagged from 3.0 s to 4.5 s and from 8.0 s on."""
+    t = np.arange(100) * 0.1
+    error = np.where((t > 2.45) & (t < 4.95), 1.0, 0.05)
+    flags = np.where(((t > 2.95) & (t < 4.45)) | (t > 7.95), 1.0, 0.0)
+    health = np.clip(1.0 - 0.8 * flags - 0.3 * (error > 0.5), 0.0, 1.0) + 0.01 * np.sin(t)
+    run = synthetic_run(
+        path,
+        t,
+        np.full_like(t, 99.0),
+        error_xy_m=error,
+        health=health,
+        lost_detected=flags,
+        num_particles=np.broadcast_to(np.asarray(num_particles, dtype=float), t.shape).copy(),
+    )
+    settings = {"filter": {"health_tolerance": 0.3, "health_time_constant": 0.3, "lost_below": 0.5}}
+    return dataclasses.replace(run, settings=settings)
+
+
+def test_held_intervals_hold_each_sample_until_the_next():
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    assert held_intervals(t, [True, True, False, False, True, False]) == [(0.0, 2.0), (4.0, 5.0)]
+    assert held_intervals(t, [False, False, False, True, True, True]) == [(3.0, 5.0)]  # the last sample holds 0 s
+    assert held_intervals(t, [False] * 6) == []
+    assert held_intervals(np.zeros(0), np.zeros(0, bool)) == []
+
+
+def test_the_health_panel_draws_the_health_and_the_spans_of_the_detector_and_the_truth(tmp_path):
+    run = detector_run(tmp_path)
+
+    figure = convergence_figure(run)
+
+    convergence, health = figure.axes  # a constant particle count: no twin axis
+    assert convergence.get_shared_x_axes().joined(convergence, health)
+    (line,) = by_gid(health.lines, "health")
+    np.testing.assert_array_equal(line.get_ydata(), run.timeseries["health"])
+    np.testing.assert_array_equal(line.get_xdata(), run.timeseries["t"])
+    # By hand: flags on the samples at 3.0-4.4 s (held to 4.5 s) and 8.0 s to the last sample, 9.9 s.
+    assert span_extents(health, "lost-detected") == [pytest.approx((3.0, 4.5)), pytest.approx((8.0, 9.9))]
+    assert span_extents(health, "truly-lost") == [pytest.approx((2.5, 5.0))]
+    (threshold,) = by_gid(health.lines, "lost-below")
+    assert list(threshold.get_ydata()) == [0.5, 0.5]
+    # Lost 2.5 s, 1.5 s of it flagged; tracking 7.4 s (the last sample holds 0 s), 1.9 s of it flagged.
+    assert health.get_title(loc="left") == (
+        "truly lost 2.50 s of 9.90 s, the detector flagged 60.0 % of it; false alarms 25.7 % of the tracking time"
+    )
+    legend = legend_texts(figure)
+    assert "lost detector flags the pose (3.40 s)" in legend
+    assert "truly lost: position error above 0.5 m (2.50 s)" in legend
+    assert "health: share of the returns within 0.3 m of the map's range" in legend
+    assert health.get_xlabel() == "time (s)" and convergence.get_xlabel() == ""
+    figure.canvas.draw()
+
+
+def test_a_varying_particle_count_goes_on_a_twin_axis(tmp_path):
+    count = np.where(np.arange(100) < 50, 200.0, 1200.0)
+    run = detector_run(tmp_path, num_particles=count)
+
+    figure = convergence_figure(run)
+
+    assert len(figure.axes) == 3
+    (step,) = by_gid(figure.axes[2].lines, "num-particles")
+    np.testing.assert_array_equal(step.get_ydata(), count)
+    assert figure.axes[2].get_ylabel() == "particles"
+    assert "particle count (right axis)" in legend_texts(figure)
+
+
+def test_a_run_without_health_draws_the_convergence_figure_as_before(tmp_path):
+    run = without_health(detector_run(tmp_path))
+
+    figure = convergence_figure(run)
+
+    (axes,) = figure.axes
+    assert axes.get_xlabel() == "time (s)"
+    assert not figure.legends
+    np.testing.assert_array_equal(axes.lines[0].get_ydata(), run.timeseries["convergence_pct"])
+    assert len(converged_but_lost_figure(run).axes) == 2  # convergence and error, no health panel
+    figure.canvas.draw()
+
+
+def test_the_convergence_figure_of_a_real_run_has_its_health_panel(run_dir):
+    run = load_run(run_dir)
+    health = convergence_figure(run).axes[1]
+    (line,) = by_gid(health.lines, "health")
+    np.testing.assert_array_equal(line.get_ydata(), run.timeseries["health"])
+
+
+def test_converged_but_lost_marks_the_converged_spans_of_a_lost_filter(tmp_path):
+    t = np.arange(200) * 0.05
+    # The cloud is tight (99 %) while the error ramps to 6 m from 2 s to 6 s; it spreads (60 %) from 7 s to 8 s.
+    convergence = np.where((t > 6.95) & (t < 7.95), 60.0, 99.0)
+    error = np.interp(t, [0.0, 2.0, 6.0, 9.0, 10.0], [0.05, 0.05, 6.0, 0.3, 0.3])
+    run = detector_run(tmp_path)
+    run = dataclasses.replace(
+        run,
+        timeseries={
+            **{k: np.interp(t, run.timeseries["t"], v) for k, v in run.timeseries.items()},
+            "t": t,
+            "convergence_pct": convergence,
+            "error_xy_m": error,
+        },
+    )
+
+    worst = worst_converged_but_lost(run)
+    figure = converged_but_lost_figure(run)
+
+    assert worst.t == pytest.approx(6.0) and worst.error_m == pytest.approx(6.0) and worst.convergence_pct == 99.0
+    lost = error > 0.5
+    expected = held_intervals(t, lost & (convergence >= 90.0))
+    assert len(expected) == 2  # split by the spread from 7 s to 8 s
+    error_axes = figure.axes[1]
+    assert span_extents(error_axes, "converged-but-lost") == [pytest.approx(span) for span in expected]
+    assert worst.duration_s == pytest.approx(sum(end - start for start, end in expected))
+    (label,) = by_gid(error_axes.texts, "worst-label")
+    assert (
+        label.get_text()
+        == "t = 6.00 s: 99.0 % of the particles within 0.1 m of their mean, the estimate 6.00 m from the car"
+    )
+    assert "99.0 % converged, 6.00 m off" in figure.axes[0].get_title()
+    figure.canvas.draw()
+
+
+def test_a_filter_never_converged_while_lost_says_so(tmp_path):
+    t = np.arange(100) * 0.1
+    run = synthetic_run(tmp_path, t, np.full_like(t, 100.0), error_xy_m=np.full_like(t, 0.05))
+    assert worst_converged_but_lost(run) is None
+    figure = converged_but_lost_figure(run)
+    assert span_extents(figure.axes[1], "converged-but-lost") == []
+    assert not by_gid(figure.axes[1].texts, "worst-label")
+    assert "never calls a lost filter converged" in figure.axes[0].get_title()
 
 
 def test_disturbance_labels_never_overlap():
