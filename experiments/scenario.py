@@ -28,7 +28,8 @@ wrong type is an error naming the file, the key and what was expected.
     [vesc]                           # any racesim.vesc.VescConfig field (SI units)
     [filter]                         # any localization.config.FilterConfig setting by its flat name (see the
                                      # README's table for each one's unit); the filter's defaults when omitted,
-                                     # except lidar_offset_x, which defaults to the car's lidar mount;
+                                     # except lidar_offset_x, body_front and body_rear, which default
+                                     # to the car's lidar mount and body;
                                      # preset = "rss_lab" starts from the lab's own filter instead
 
     [driver]                         # required
@@ -281,7 +282,8 @@ def _sim_config(top):
 
 
 def _filter_config(reader, sim):
-    """The ``[filter]`` section; the filter's lidar offset is the car's lidar mount unless the section sets it.
+    """The ``[filter]`` section; the filter's lidar offset is the car's lidar mount and its body's front and back
+    are the car's, unless the section sets them.
 
     A ``preset`` key (:data:`localization.config.PRESETS`) sets the defaults the section's other keys change.
     """
@@ -289,7 +291,13 @@ def _filter_config(reader, sim):
     preset = reader.string("preset", None, choices=tuple(PRESETS))
     try:
         base = FilterConfig() if preset is None else FilterConfig.preset(preset, source)
-        defaults = {**base.flat(), "lidar_offset_x": sim.lidar.offset_x}
+        car = sim.car
+        defaults = {
+            **base.flat(),
+            "lidar_offset_x": sim.lidar.offset_x,
+            "body_front": car.body_ahead_of_rear_axle + car.length / 2,
+            "body_rear": max(car.length / 2 - car.body_ahead_of_rear_axle, 0.0),
+        }
         values = values_from_table(defaults, reader)
         return FilterConfig.from_mapping(values, source=source)
     except ValueError as exc:

@@ -29,6 +29,16 @@ from localization.settings import check_settings, described, is_setting, setting
 RECOVERY_MODES = ("health", "augmented", "off")
 """The relocalisation mechanisms of :class:`FilterConfig`'s ``recovery``."""
 
+FILTER_MODEL_DEFAULTS: dict[str, Any] = {
+    "motion_noise": (0.2, 0.2, 0.5),
+    "motion_noise_floor": (0.004, 0.004, 0.004),
+    "sigma_hit": 2.0,
+}
+"""Where the filter's defaults differ from its models' (the lab's numbers, which ``SensorModel(grid)`` and
+``MotionModel()`` keep for the lab's API): chosen by measurement over the simulated scenarios and the real logs
+(the README's "Choosing the defaults"). The lab's 0.1 m/m of motion noise cannot follow the slides of a swerve and
+its 8 px (0.4 m at 10 m) hit spread cannot pull a cloud back onto the pose it slid off."""
+
 PRESETS: dict[str, dict[str, Any]] = {
     "rss_lab": {
         "num_particles": 200,
@@ -36,16 +46,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "recovery": "off",
         "walls_stop_particles": False,
         "kld_sampling": False,
-        "motion_model": "proportional",
-        "motion_noise": (0.1, 0.1, 0.1),
-        "motion_noise_floor": (0.002, 0.002, 0.002),
-        "sigma_hit": 8.0,
+        **{name: None for name in FILTER_MODEL_DEFAULTS},
     },
 }
 """Named sets of settings that a file or a parameter selects with ``preset = "<name>"``, applied before its other
-settings. ``rss_lab`` is the RSS lab's filter as the handout gives it: 200 particles, 100 beams, the 4-part beam
-model with sigma_hit 8 px, the proportional motion model with its noise, and none of the robustness of this
-package's defaults (no recovery, walls do not stop particles, a fixed particle count)."""
+settings (None: the model's own default). ``rss_lab`` is the RSS lab's filter as the handout gives it: 200
+particles, 100 beams, the 4-part beam model with sigma_hit 8 px, the proportional motion model with its noise,
+and none of the robustness of this package's defaults (no recovery, walls do not stop particles, a fixed particle
+count)."""
 
 GROUPS = {
     "sensor": SensorConfig,
@@ -57,18 +65,26 @@ GROUPS = {
 """The nested configs of :class:`FilterConfig`, by attribute name."""
 
 
+def _filter_defaults(config: Any) -> Any:
+    """A model's config with :data:`FILTER_MODEL_DEFAULTS` applied to the settings it holds."""
+    names = {f.name for f in dataclasses.fields(config)}
+    return dataclasses.replace(config, **{k: v for k, v in FILTER_MODEL_DEFAULTS.items() if k in names})
+
+
 @dataclass(frozen=True)
 class FilterConfig:
-    """Every setting of :class:`~localization.particle_filter.ParticleFilter`, with the lab's defaults."""
+    """Every setting of :class:`~localization.particle_filter.ParticleFilter`; the models' settings default to the
+    lab's numbers except those in :data:`FILTER_MODEL_DEFAULTS`."""
 
     num_particles: int = setting(200, "number of particles", "particles", minimum=1)
     initial_position_std: float = setting(0.1, "std of the initial particle cloud around a pose", "m", minimum=0.0)
     initial_heading_std: float = setting(0.1, "std of the initial particle headings around a pose", "rad", minimum=0.0)
     recovery: str = setting(
-        "health",
-        "how the filter relocalises: health (inject particles while the lost detector flags the pose, near the "
-        "estimate first, then over the whole map), augmented (Probabilistic Robotics' augmented MCL on the scan "
-        "likelihood) or off",
+        "off",
+        "how the filter relocalises: off (nav2 amcl's default too: measured, recovery's guesses take over "
+        "well-tracked clouds in look-alike hallways), health (inject particles while the lost detector flags the "
+        "pose, near the estimate first, then over the whole map) or augmented (Probabilistic Robotics' augmented "
+        "MCL on the scan likelihood)",
         choices=RECOVERY_MODES,
     )
     recovery_rate: float = setting(
@@ -89,14 +105,28 @@ class FilterConfig:
     walls_stop_particles: bool = setting(
         True, "a particle whose motion would end in a wall or off the map does not make it (map-aware motion)"
     )
+    body_front: float = setting(
+        0.0,
+        "walls_stop_particles: the front of the robot ahead of the particle frame, kept out of walls with "
+        "base_link and the lidar; 0 when unknown (a scenario takes its car's)",
+        "m",
+        minimum=0.0,
+    )
+    body_rear: float = setting(
+        0.0,
+        "walls_stop_particles: the back of the robot behind the particle frame; 0 when unknown (a scenario takes "
+        "its car's)",
+        "m",
+        minimum=0.0,
+    )
     alpha_slow: float = setting(0.001, "augmented MCL: rate of the slow likelihood average", "1/scan", above=0.0)
     alpha_fast: float = setting(0.1, "augmented MCL: rate of the fast likelihood average", "1/scan", maximum=1.0)
     convergence_radius: float = setting(0.1, "radius of the convergence percentage", "m", above=0.0)
     seed: int = setting(
         -1, "seed of the filter's random generator when none is passed; -1 draws fresh entropy", minimum=-1
     )
-    sensor: SensorConfig = field(default_factory=SensorConfig)
-    motion: MotionConfig = field(default_factory=MotionConfig)
+    sensor: SensorConfig = field(default_factory=lambda: _filter_defaults(SensorConfig()))
+    motion: MotionConfig = field(default_factory=lambda: _filter_defaults(MotionConfig()))
     resampling: ResamplingConfig = field(default_factory=ResamplingConfig)
     health: HealthConfig = field(default_factory=HealthConfig)
     kld: KldConfig = field(default_factory=KldConfig)
@@ -155,7 +185,9 @@ class FilterConfig:
         """
         if not isinstance(name, str) or name not in PRESETS:
             raise ValueError(f"{source}: preset: expected one of {sorted(PRESETS)}, got {name!r}")
-        return cls().replace(source=f"{source}: preset {name}", **PRESETS[name])
+        fields = cls.setting_fields()
+        values = {key: fields[key].default if value is None else value for key, value in PRESETS[name].items()}
+        return cls().replace(source=f"{source}: preset {name}", **values)
 
     def replace(self, source: str = "<settings>", **values: Any) -> FilterConfig:
         """A copy with some settings changed, by flat name (``config.replace(sigma_hit=0.8)``).
@@ -192,4 +224,5 @@ class FilterConfig:
     @classmethod
     def descriptions(cls) -> dict[str, tuple[Any, str]]:
         """``{name: (default, description with its unit)}`` for every setting, in :meth:`setting_fields` order."""
-        return {name: (f.default, described(f)) for name, f in cls.setting_fields().items()}
+        defaults = cls()
+        return {name: (defaults.value(name), described(f)) for name, f in cls.setting_fields().items()}

@@ -2,15 +2,25 @@
 
 The seed report's convergence percentage measures how tight the particle cloud is, not whether it is in the right
 place: a cloud that follows wrong odometry through a wall stays tight. :class:`ScanHealth` instead asks the scan.
-It casts the scored beams from the estimate (the lidar ``lidar_offset_x`` ahead of it) and counts the beams with a
-return whose measured range is within ``health_tolerance`` of the range the map predicts. Beams without a return
-(max range, NaN, below ``range_min``) say nothing and are left out, so a lidar dropout or a black wall does not look
-like being lost. While the pose is right, most returns agree (the rest hit people, boxes, the map's errors); once
-it is wrong by more than the tolerance, few do.
+It casts the scored beams from the estimate (the lidar ``lidar_offset_x`` ahead of it) and sorts each beam with a
+return by its measured range ``z`` against the range ``d`` the map predicts:
 
-:class:`LostDetector` smooths the score over ``health_time_constant`` seconds and flags the pose as lost when the
-smoothed health falls below ``lost_below``, until it rises above ``found_above`` again (hysteresis, so that one
-cluttered scan neither raises nor clears the flag).
+- ``|z - d| <= health_tolerance``: it agrees;
+- ``z > d + health_tolerance``: it went through a mapped wall, which no beam can do from the right pose;
+- ``z < d - health_tolerance``: something unmapped is in front (a person, a box): it says nothing about the pose.
+
+The health is the share of agreeing beams among those that agree or go through walls. Beams without a return (max
+range, NaN, below ``range_min``) say nothing either, so a lidar dropout, a black wall or a crowd does not look like
+being lost. While the pose is right almost every beam agrees; once it is wrong by more than the tolerance, beams
+pass through the walls the estimate is next to.
+
+:class:`LostDetector` smooths the score over ``health_time_constant`` seconds and compares it with the filter's
+own baseline: a much slower average (``health_baseline_time_constant``) of the smoothed health while the pose is
+not flagged. The pose is flagged lost when the smoothed health falls below ``lost_below`` times the baseline,
+until it rises above ``found_above`` times the baseline again (hysteresis, so that one cluttered scan neither
+raises nor clears the flag). A baseline rather than a fixed level, because the health of a well-tracked pose is
+near 1 in simulation and 0.9 on a real robot's map with its clutter and mapping errors: what says "lost" is a fall
+from what this map and this lidar give, as augmented MCL compares its fast and slow averages.
 """
 
 from __future__ import annotations
@@ -38,13 +48,22 @@ class HealthConfig:
         above=0.0,
     )
     health_time_constant: float = setting(
-        0.3, "time constant of the smoothing of the health score before the lost detector", "s", minimum=0.0
+        0.5, "time constant of the smoothing of the health score before the lost detector", "s", minimum=0.0
+    )
+    health_baseline_time_constant: float = setting(
+        20.0, "time constant of the baseline: the smoothed health's slow average while not lost", "s", above=0.0
     )
     lost_below: float = setting(
-        0.5, "the pose is flagged lost when the smoothed health falls below this", minimum=0.0, maximum=1.0
+        0.8,
+        "the pose is flagged lost when the smoothed health falls below this times the baseline",
+        above=0.0,
+        maximum=1.0,
     )
     found_above: float = setting(
-        0.6, "a lost pose is found again when the smoothed health rises above this", minimum=0.0, maximum=1.0
+        0.9,
+        "a lost pose is found again when the smoothed health rises above this times the baseline",
+        above=0.0,
+        maximum=1.0,
     )
 
     def __post_init__(self) -> None:
@@ -58,22 +77,24 @@ class HealthConfig:
 
 @numba.njit(cache=True)
 def _agreement(measured: np.ndarray, expected: np.ndarray, range_min: float, max_range: float, tol: float) -> tuple:
-    """``(agreeing, returns)``: of the beams with a return (finite, in ``[range_min, max_range)``), how many are
-    within ``tol`` of the expected range."""
+    """``(agreeing, through)``: of the beams with a return (finite, in ``[range_min, max_range)``), how many are
+    within ``tol`` of the expected range, and how many are more than ``tol`` beyond it."""
     agreeing = 0
-    returns = 0
+    through = 0
     for b in range(measured.shape[0]):
         z = measured[b]
         if not (math.isfinite(z) and range_min <= z < max_range):
             continue
-        returns += 1
         if abs(z - expected[b]) <= tol:
             agreeing += 1
-    return agreeing, returns
+        elif z > expected[b]:
+            through += 1
+    return agreeing, through
 
 
 class ScanHealth:
-    """The share of a scan's returns that agree with the map seen from a pose.
+    """The share of a scan's returns that agree with the map seen from a pose, among those that agree or pass
+    through its walls.
 
     Parameters
     ----------
@@ -108,15 +129,15 @@ class ScanHealth:
         Returns
         -------
         float
-            In ``[0, 1]``; NaN when no beam has a return (the scan says nothing).
+            In ``[0, 1]``; NaN when no beam agrees or passes through a wall (the scan says nothing).
         """
         theta = float(pose[2])
         lidar = np.array([pose[0] + self._offset * math.cos(theta), pose[1] + self._offset * math.sin(theta), theta])
         expected = self._rays.ranges(lidar, angles)[0] * self._scale
-        agreeing, returns = _agreement(
+        agreeing, through = _agreement(
             np.asarray(ranges, dtype=float), expected, self._range_min, self._max_range, self._tolerance
         )
-        return agreeing / returns if returns else math.nan
+        return agreeing / (agreeing + through) if agreeing + through else math.nan
 
 
 class LostDetector:
@@ -130,6 +151,8 @@ class LostDetector:
     ----------
     smoothed : float
         The smoothed health, NaN before the first scan with returns.
+    baseline : float
+        The slow average of ``smoothed`` while not lost, NaN before the first scan with returns.
     lost : bool
     """
 
@@ -140,27 +163,35 @@ class LostDetector:
     def reset(self) -> None:
         """Forget the history (a new initial pose): not lost, no health yet."""
         self.smoothed = math.nan
+        self.baseline = math.nan
         self.lost = False
         self._last_stamp_s: float | None = None
 
     def update(self, stamp_s: float, health: float) -> bool:
         """Take one scan's health at ``stamp_s`` (s) and return whether the pose is lost.
 
-        A NaN health (a scan without returns) leaves the smoothed value and the verdict as they were. The
-        smoothing weight of a scan ``dt`` after the previous one is ``1 - exp(-dt / health_time_constant)``, so the
-        detector's delay is in seconds whatever the scan rate.
+        A NaN health (a scan without returns) leaves the averages and the verdict as they were. An average with
+        time constant ``tau`` weighs a scan ``dt`` after the previous one by ``1 - exp(-dt / tau)``, so the
+        detector's delay is in seconds whatever the scan rate. The first health starts both averages.
         """
         if math.isnan(health):
             return self.lost
         previous, self._last_stamp_s = self._last_stamp_s, stamp_s
-        tau = self.config.health_time_constant
-        if math.isnan(self.smoothed) or previous is None or tau == 0.0:
-            self.smoothed = health
+        config = self.config
+        if math.isnan(self.smoothed) or previous is None:
+            self.smoothed = self.baseline = health
+            dt = 0.0
         else:
-            weight = 1.0 - math.exp(-max(stamp_s - previous, 0.0) / tau)
-            self.smoothed += weight * (health - self.smoothed)
+            dt = max(stamp_s - previous, 0.0)
+            self.smoothed += _weight(dt, config.health_time_constant) * (health - self.smoothed)
         if self.lost:
-            self.lost = not self.smoothed > self.config.found_above
+            self.lost = not self.smoothed > config.found_above * self.baseline
         else:
-            self.lost = self.smoothed < self.config.lost_below
+            self.baseline += _weight(dt, config.health_baseline_time_constant) * (self.smoothed - self.baseline)
+            self.lost = self.smoothed < config.lost_below * self.baseline
         return self.lost
+
+
+def _weight(dt: float, tau: float) -> float:
+    """The weight of a sample ``dt`` s after the previous one in an average with time constant ``tau`` s."""
+    return 1.0 if tau == 0.0 else -math.expm1(-dt / tau)

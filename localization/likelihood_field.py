@@ -13,10 +13,13 @@ skipped, as in nav2 amcl, whatever ``invalid_ranges`` says. A scan's log-likelih
 ``squash_exponent``, as the beam model squashes it.
 
 No ray is cast. ``log p`` is precomputed once for every cell of the map (float32, ``(height, width)``), from the
-exact Euclidean distance between the cell's centre and the nearest blocked cell's centre (unknown cells are
-obstacles where the grid blocks them, as for ray casting), so scoring a beam is one lookup. Only cells of the map
-are obstacles: unlike :attr:`OccupancyGrid.distance_field <localization.map.OccupancyGrid.distance_field>`, which
-counts a ring around the map as blocked so that sphere tracing stops at the edge, the map's edge is not a wall
+exact Euclidean distance between the cell's centre and the nearest surface: a blocked cell (unknown cells
+included where the grid blocks them, as for ray casting) next to a free one, where a beam can end. The inside of
+a blocked region is not a surface, so a beam that ends deep in unknown space or inside a thick wall (a wrong pose
+seeing through a wall) scores as far from any obstacle, not as a hit; scoring a beam is one lookup. Only cells
+of the map are obstacles: unlike
+:attr:`OccupancyGrid.distance_field <localization.map.OccupancyGrid.distance_field>`, which counts a ring around
+the map as blocked so that sphere tracing stops at the edge, the map's edge is not a wall
 here. Measured ranges are lidar metres and become map metres through ``lidar_scale_to_map_scale``;
 ``likelihood_sigma_hit`` and ``likelihood_max_distance`` are map metres (the same at the usual scale of 1).
 
@@ -75,7 +78,8 @@ def _log_likelihood_field(
 
 
 def obstacle_distances(grid: OccupancyGrid, max_distance_m: float) -> np.ndarray:
-    """Distance from each cell's centre to the nearest blocked cell's centre, clipped at ``max_distance_m``.
+    """Distance from each cell's centre to the nearest surface cell's centre (a blocked cell with a free one among
+    its 8 neighbours), clipped at ``max_distance_m``.
 
     Parameters
     ----------
@@ -86,12 +90,12 @@ def obstacle_distances(grid: OccupancyGrid, max_distance_m: float) -> np.ndarray
     Returns
     -------
     ndarray, shape (height, width)
-        Metres, 0 in blocked cells. Cells outside the map are not obstacles.
+        Metres, 0 in surface cells. Cells outside the map are not obstacles.
     """
-    blocked = grid.blocked
-    if not blocked.any():
-        return np.full(blocked.shape, float(max_distance_m))
-    distances = ndimage.distance_transform_edt(~blocked, sampling=grid.resolution)
+    surface = grid.blocked & ndimage.binary_dilation(grid.free, structure=np.ones((3, 3), dtype=bool))
+    if not surface.any():
+        return np.full(surface.shape, float(max_distance_m))
+    distances = ndimage.distance_transform_edt(~surface, sampling=grid.resolution)
     return np.minimum(distances, max_distance_m)
 
 

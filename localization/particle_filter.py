@@ -11,8 +11,8 @@ the pose is lost (:class:`~localization.health.LostDetector`). Recovery (``recov
 
 - ``"health"``: while the pose is lost, ``recovery_rate`` of the particles per second are replaced at resampling,
   drawn around the estimate (``recovery_local_std``) for the first ``recovery_local_s`` seconds, then uniformly
-  over free space; while it is not, that rate times the smoothed share of disagreeing returns, around the
-  estimate;
+  over free space; while it is not, that rate times the smoothed health's shortfall from its baseline, around
+  the estimate;
 - ``"augmented"``: augmented MCL (Probabilistic Robotics table 8.3) on the per-beam scan likelihood: particles are
   drawn over free space when its fast average falls below its slow one;
 - ``"off"``.
@@ -339,7 +339,9 @@ class ParticleFilter:
         with self._lock:
             moved = self.motion_model.evaluate(self._particles, odometry)
             if self.config.walls_stop_particles:
-                self.last_stopped = stop_at_walls(self._particles, moved, self.grid, self.config.sensor.lidar_offset_x)
+                c = self.config
+                points = (c.sensor.lidar_offset_x, c.body_front, -c.body_rear)
+                self.last_stopped = stop_at_walls(self._particles, moved, self.grid, points)
             self._particles = moved
 
     def update(self, ranges: Any, angles: Any) -> np.ndarray:
@@ -441,12 +443,13 @@ class ParticleFilter:
         if recovery == "augmented":
             inject = self._injection_probability(log_prior, log_likelihood, beam_count)
         elif recovery == "health":
-            # While lost, recovery_rate per second; while tracking, that rate scaled by the smoothed share of
-            # returns that disagree, near the estimate: a cloud a little off (its returns half agreeing) keeps
-            # the diversity to close the gap, while a cloud on the pose loses almost nothing.
-            smoothed = self._detector.smoothed
-            disagreeing = 0.0 if math.isnan(smoothed) else 1.0 - smoothed
-            rate = self.config.recovery_rate * (1.0 if lost else disagreeing)
+            # While lost, recovery_rate per second; while tracking, that rate scaled by how far the smoothed health
+            # is below its baseline, near the estimate: a cloud a little off keeps the diversity to close the gap,
+            # while a cloud on the pose loses nothing.
+            detector = self._detector
+            known = detector.baseline > 0.0  # False while NaN: no scan with returns yet
+            shortfall = max(0.0, 1.0 - detector.smoothed / detector.baseline) if known else 0.0
+            rate = self.config.recovery_rate * (1.0 if lost else shortfall)
             inject = -math.expm1(-rate * dt)
             local = not lost or lost_for_s < self.config.recovery_local_s
         else:
@@ -475,11 +478,12 @@ class ParticleFilter:
         ``near`` with ``recovery_local_std`` if given, else uniform over free space) and a draw from the weights
         otherwise.
 
-        With ``kld_sampling`` on, the guesses are interleaved with the draws before KLD sampling counts the bins,
-        as nav2 amcl does: guesses spread over the map fill many bins, so the count rises towards
-        ``max_particles`` while the filter searches and falls back once it has found the pose.
+        With ``kld_sampling`` on, a filter that searches the whole map (guesses over free space) keeps
+        ``max_particles``; otherwise the guesses are interleaved with the draws before KLD sampling counts the
+        bins, as nav2 amcl does, and the count falls back once the cloud is tight again.
         """
         kld = self.config.kld
+        searching = kld.kld_sampling and inject_probability > 0 and near is None
         count = kld.max_particles if kld.kld_sampling else self.num_particles
         particles = np.take(self._particles, self._resample(self._weights, self.rng, count), axis=0)
         guessed = self.rng.random(count) < inject_probability if inject_probability > 0 else np.zeros(count, bool)
@@ -490,8 +494,12 @@ class ParticleFilter:
             else:
                 guesses = near + self.rng.standard_normal((injected, 3)) * np.asarray(self.config.recovery_local_std)
                 guesses[:, 2] = wrap_angle(guesses[:, 2])
-                particles[guessed] = guesses
-        if kld.kld_sampling:
+                free = self.grid.is_free(guesses[:, :2])  # a guess in a wall stays the particle it would replace
+                slots = np.flatnonzero(guessed)
+                particles[slots[free]] = guesses[free]
+                guessed[slots[~free]] = False
+                injected = int(np.count_nonzero(guessed))
+        if kld.kld_sampling and not searching:
             order = self.rng.permutation(count)  # the count is decided on a prefix: it must be a random one
             order = order[: kld_sample_count(particles[order], kld)]
             particles, guessed = particles[order], guessed[order]

@@ -29,10 +29,11 @@ class PoseEstimate:
         Effective sample size of the weights, ``1 / sum(w^2)``, in ``[1, num_particles]``.
     num_particles : int
     health : float
-        How well the scan agrees with the map seen from ``mean``, in ``[0, 1]``: the share of scored beams whose
-        range is within ``health_tolerance`` of the range expected from the estimate
-        (:class:`~localization.health.ScanHealth`). Near 1 while tracking, low when the pose is lost. A scan without
-        returns keeps the previous scan's value; 0 before the first scan with returns (nothing confirms the pose).
+        How well the scan agrees with the map seen from ``mean``, in ``[0, 1]``: the share of scored beams within
+        ``health_tolerance`` of the range expected from the estimate, among those within it or beyond it (through
+        a mapped wall) (:class:`~localization.health.ScanHealth`). Near 1 while tracking, low when the pose is
+        lost. A scan without returns keeps the previous scan's value; 0 before the first scan with returns
+        (nothing confirms the pose).
     lost : bool
         The lost detector's verdict (:class:`~localization.health.LostDetector`: ``health`` with hysteresis).
     """

@@ -1,10 +1,11 @@
 """Map-aware motion: walls stop particles, as they stop the car.
 
 Odometry from the wheels keeps counting while the car is pinned against a wall, and a motion model alone then
-carries the whole cloud through the wall. Here a particle whose move would put its base_link or its lidar (the
-point ``lidar_offset_x`` ahead, which must see out of free space) in a blocked cell or off the map does not make
-that move: it keeps its new heading if that pose is clear, else it stays where it was. The car is where its
-particles can be, so the scan weighs them at the wall, not beyond it.
+carries the whole cloud through the wall. Here a particle whose move would put any of a few points of the car in a
+blocked cell or off the map does not make that move: base_link, the lidar (``lidar_offset_x`` ahead, which must see
+out of free space) and the front and the back of the body (``body_front`` ahead, ``body_rear`` behind), all on the
+particle's heading. It keeps its new heading if that pose is clear, else it stays where it was. The car is where
+its particles can be, so the scan weighs them where the bumper touches the wall, not beyond it.
 """
 
 from __future__ import annotations
@@ -36,19 +37,18 @@ def _pose_blocked(
     x: float,
     y: float,
     theta: float,
-    offset: float,
+    offsets: np.ndarray,
     origin: np.ndarray,
     cos_yaw: float,
     sin_yaw: float,
     inv_res: float,
 ) -> bool:
-    if _blocked_at(blocked, x, y, origin, cos_yaw, sin_yaw, inv_res):
-        return True
-    if offset == 0.0:
-        return False
-    return _blocked_at(
-        blocked, x + offset * math.cos(theta), y + offset * math.sin(theta), origin, cos_yaw, sin_yaw, inv_res
-    )
+    c = math.cos(theta)
+    s = math.sin(theta)
+    for k in range(offsets.shape[0]):
+        if _blocked_at(blocked, x + offsets[k] * c, y + offsets[k] * s, origin, cos_yaw, sin_yaw, inv_res):
+            return True
+    return False
 
 
 @numba.njit(cache=True, parallel=True)
@@ -56,7 +56,7 @@ def _stop_at_walls(
     previous: np.ndarray,
     moved: np.ndarray,
     blocked: np.ndarray,
-    offset: float,
+    offsets: np.ndarray,
     origin: np.ndarray,
     cos_yaw: float,
     sin_yaw: float,
@@ -65,22 +65,21 @@ def _stop_at_walls(
 ) -> None:
     for i in numba.prange(moved.shape[0]):
         stopped[i] = False
-        if not _pose_blocked(blocked, moved[i, 0], moved[i, 1], moved[i, 2], offset, origin, cos_yaw, sin_yaw, inv_res):
-            continue
-        if _pose_blocked(
-            blocked, previous[i, 0], previous[i, 1], previous[i, 2], offset, origin, cos_yaw, sin_yaw, inv_res
+        x0, y0, t0 = previous[i, 0], previous[i, 1], previous[i, 2]
+        if not _pose_blocked(
+            blocked, moved[i, 0], moved[i, 1], moved[i, 2], offsets, origin, cos_yaw, sin_yaw, inv_res
         ):
+            continue
+        if _pose_blocked(blocked, x0, y0, t0, offsets, origin, cos_yaw, sin_yaw, inv_res):
             continue  # it started in a wall (an initial guess, a rebuilt map): nothing to stop it at
         stopped[i] = True
-        if _pose_blocked(
-            blocked, previous[i, 0], previous[i, 1], moved[i, 2], offset, origin, cos_yaw, sin_yaw, inv_res
-        ):
-            moved[i, 2] = previous[i, 2]
-        moved[i, 0] = previous[i, 0]
-        moved[i, 1] = previous[i, 1]
+        if _pose_blocked(blocked, x0, y0, moved[i, 2], offsets, origin, cos_yaw, sin_yaw, inv_res):
+            moved[i, 2] = t0
+        moved[i, 0] = x0
+        moved[i, 1] = y0
 
 
-def stop_at_walls(previous: np.ndarray, moved: np.ndarray, grid: OccupancyGrid, lidar_offset_x: float) -> int:
+def stop_at_walls(previous: np.ndarray, moved: np.ndarray, grid: OccupancyGrid, offsets_m: tuple[float, ...]) -> int:
     """Undo, in place, the moves that end in a wall.
 
     Parameters
@@ -91,8 +90,9 @@ def stop_at_walls(previous: np.ndarray, moved: np.ndarray, grid: OccupancyGrid, 
         The same particles after it; modified in place.
     grid : OccupancyGrid
         Its blocked cells (occupied, and unknown if so configured) and the outside of the map stop particles.
-    lidar_offset_x : float
-        Distance of the lidar ahead of the particle frame, m; it must stay in free space too.
+    offsets_m : tuple of float
+        The points of the car that must stay in free space, m ahead of the particle along its heading (negative:
+        behind); base_link (0) is always one of them.
 
     Returns
     -------
@@ -101,11 +101,12 @@ def stop_at_walls(previous: np.ndarray, moved: np.ndarray, grid: OccupancyGrid, 
         moves freely, so that it can leave.
     """
     stopped = np.empty(moved.shape[0], dtype=np.bool_)
+    offsets = np.unique(np.array([0.0, *offsets_m], dtype=float))
     _stop_at_walls(
         previous,
         moved,
         np.ascontiguousarray(grid.blocked),
-        float(lidar_offset_x),
+        offsets,
         grid.origin,
         grid.cos_yaw,
         grid.sin_yaw,

@@ -1,4 +1,5 @@
-"""The README's table of filter settings is the settings' own declarations: every row, default and unit."""
+"""The README's table of filter settings is the settings' own declarations: every row, default, the rss_lab
+preset's value and unit."""
 
 from __future__ import annotations
 
@@ -25,10 +26,12 @@ def _shown(value):
 def settings_rows():
     """``{name: row}`` of the table the README must hold, from FilterConfig's declarations."""
     rows = {}
+    defaults, lab = FilterConfig(), FilterConfig.preset("rss_lab")
     for name, f in FilterConfig.setting_fields().items():
         group = FilterConfig.group_of(name) or "filter"
         unit = f.metadata["unit"] or "-"
-        rows[name] = f"| `{name}` | {group} | {_shown(f.default)} | {unit} | {f.metadata['description']} |"
+        default, lab_value = _shown(defaults.value(name)), _shown(lab.value(name))
+        rows[name] = f"| `{name}` | {group} | {default} | {lab_value} | {unit} | {f.metadata['description']} |"
     return rows
 
 

@@ -49,6 +49,8 @@ def test_defaults_are_the_lab_filter_and_the_rss_car(write_scenario):
         num_particles=100,
         num_beams_per_particle=60,
         lidar_offset_x=0.275,  # the RSS car's lidar mount
+        body_front=0.16 + 0.58 / 2,  # its body: 0.58 m long, centred 0.16 m ahead of base_link
+        body_rear=0.58 / 2 - 0.16,
         motion_noise=(0.2, 0.2, 0.5),
         motion_noise_floor=(0.004, 0.004, 0.004),
         kld_sampling=False,
@@ -198,7 +200,7 @@ def test_the_filter_takes_the_cars_lidar_mount_unless_it_sets_its_own(write_scen
 def test_a_scenario_names_the_lidars_noise_in_metres(write_scenario):
     scenario = load_scenario(write_scenario(extra="[lidar]\nsigma_hit_m = 0.03\n"))
     assert scenario.sim.lidar.sigma_hit_m == 0.03
-    assert scenario.filter.sensor.sigma_hit == 8.0  # the filter's own, in table pixels, untouched
+    assert scenario.filter.sensor.sigma_hit == FilterConfig().sensor.sigma_hit  # the filter's own, in pixels
     with pytest.raises(ScenarioError, match=r"unknown key\(s\) \['sigma_hit'\] in lidar"):
         load_scenario(write_scenario(name="old", extra="[lidar]\nsigma_hit = 0.03\n"))
 
@@ -212,6 +214,8 @@ def test_a_preset_sets_the_defaults_the_other_filter_keys_change(write_scenario)
         num_particles=100,
         num_beams_per_particle=60,
         lidar_offset_x=0.275,
+        body_front=scenario.filter.body_front,
+        body_rear=scenario.filter.body_rear,
         motion_noise=(0.2, 0.2, 0.5),
         motion_noise_floor=(0.004, 0.004, 0.004),
         kld_sampling=False,

@@ -10,7 +10,7 @@ import pytest
 from conftest import box_room
 
 from localization import raycast
-from localization.config import GROUPS, FilterConfig
+from localization.config import FILTER_MODEL_DEFAULTS, GROUPS, FilterConfig
 from localization.motion_model import (
     MOTION_MODEL_NAMES,
     MotionConfig,
@@ -23,8 +23,8 @@ from localization.resampling import RESAMPLE_POLICIES, RESAMPLERS, ResamplingCon
 from localization.sensor_model import INVALID_RANGE_POLICIES, SensorConfig, SensorModel
 
 
-def test_defaults_are_the_lab_numbers():
-    config = FilterConfig()
+def test_defaults_are_the_lab_numbers_except_the_measured_ones():
+    config = FilterConfig.preset("rss_lab")
     sensor = config.sensor
     assert config.num_particles == 200
     assert sensor.num_beams_per_particle == 100
@@ -39,11 +39,25 @@ def test_defaults_are_the_lab_numbers():
     assert sensor.range_method == "lookup"
     assert config.resampling.resampler == "systematic"
     assert config.convergence_radius == 0.1
+    assert config.motion == MotionConfig() and config.sensor == SensorConfig()
+    # The filter's defaults: the lab's, except the measured ones and the robustness the lab did not have.
+    defaults = FilterConfig()
+    assert defaults.sensor == dataclasses.replace(SensorConfig(), sigma_hit=2.0)
+    assert defaults.motion == MotionConfig(motion_noise=(0.2, 0.2, 0.5), motion_noise_floor=(0.004, 0.004, 0.004))
+    assert (
+        defaults.replace(
+            recovery="off",
+            walls_stop_particles=False,
+            kld_sampling=False,
+            **{k: config.value(k) for k in FILTER_MODEL_DEFAULTS},
+        )
+        == config
+    )
 
 
 def test_each_model_takes_its_defaults_from_its_config():
     grid = box_room(2.0)
-    assert SensorModel(grid).config == FilterConfig().sensor == SensorConfig()
+    assert SensorModel(grid).config == FilterConfig.preset("rss_lab").sensor == SensorConfig()
     motion = MotionConfig()
     model = MotionModel()
     assert (model.noise, model.noise_floor, model.deterministic) == (
@@ -100,8 +114,8 @@ def test_from_mapping_sets_the_given_fields_only():
     assert config.sensor.range_method == "exact"
     assert config.sensor.sigma_hit == 4.0
     assert isinstance(config.sensor.sigma_hit, float)
-    assert dataclasses.replace(config.sensor, range_method="lookup", sigma_hit=8.0) == SensorConfig()
-    assert (config.motion, config.resampling) == (MotionConfig(), ResamplingConfig())
+    assert dataclasses.replace(config.sensor, range_method="lookup", sigma_hit=2.0) == FilterConfig().sensor
+    assert (config.motion, config.resampling) == (FilterConfig().motion, ResamplingConfig())
 
 
 def test_unknown_key_names_the_key_and_the_source():

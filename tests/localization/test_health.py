@@ -29,6 +29,13 @@ def test_health_is_the_share_of_returns_within_the_tolerance_and_beams_without_a
     assert math.isnan(health(np.zeros(3), np.full(4, math.nan), FOUR_WAYS))
 
 
+def test_a_return_short_of_the_map_says_nothing_and_one_through_a_wall_disagrees():
+    health = ScanHealth(box_room(), SensorConfig(), tolerance_m=0.3)
+    # 2 m short (a person in front) is left out; 1 m long went through the wall.
+    assert health(np.zeros(3), np.array([WALL_M, 3.0, 3.0, WALL_M + 1.0]), FOUR_WAYS) == pytest.approx(1 / 2)
+    assert math.isnan(health(np.zeros(3), np.full(4, 3.0), FOUR_WAYS))
+
+
 def test_health_casts_from_the_lidar_ahead_of_the_pose_in_lidar_metres():
     mounted = ScanHealth(box_room(), SensorConfig(lidar_offset_x=1.0), tolerance_m=0.05)
     # The lidar is 1 m ahead (east): 4.025 m to the east wall, 6.025 m to the west one.
@@ -49,23 +56,37 @@ def test_a_wrong_pose_has_a_low_health():
     assert health(np.array([-1.0, 0.0, 0.5]), scan, angles) < 0.3
 
 
-def test_the_detector_flags_below_lost_below_and_clears_only_above_found_above():
-    detector = LostDetector(HealthConfig(health_time_constant=0.0, lost_below=0.5, found_above=0.6))
-    verdicts = [detector.update(float(t), h) for t, h in enumerate([0.9, 0.4, 0.55, 0.65, 0.55, math.nan, 0.45])]
-    assert verdicts == [False, True, True, False, False, False, True]
+def test_the_detector_flags_a_fall_below_lost_below_times_its_baseline_and_clears_above_found_above():
+    config = HealthConfig(health_time_constant=0.0, health_baseline_time_constant=1e9, lost_below=0.8, found_above=0.9)
+    detector = LostDetector(config)
+    # The baseline is the first health, 0.9 (a real robot's level): lost below 0.72, found above 0.81.
+    healths = [0.9, 0.75, 0.7, 0.8, 0.85, math.nan, 0.71]
+    assert [detector.update(float(t), h) for t, h in enumerate(healths)] == [
+        False,
+        False,
+        True,
+        True,
+        False,
+        False,
+        True,
+    ]
+    assert detector.baseline == pytest.approx(0.9)
 
 
-def test_the_detector_smooths_with_its_time_constant_in_seconds():
-    detector = LostDetector(HealthConfig(health_time_constant=1.0, lost_below=0.3, found_above=0.6))
+def test_the_detector_smooths_with_its_time_constants_in_seconds():
+    config = HealthConfig(health_time_constant=1.0, health_baseline_time_constant=10.0, lost_below=0.5)
+    detector = LostDetector(config)
     detector.update(0.0, 1.0)
-    # One second later a health of 0 moves the smoothed value by 1 - exp(-1): to exp(-1) = 0.368, not yet lost.
-    assert not detector.update(1.0, 0.0)
+    # One second later a health of 0 moves the smoothed value by 1 - exp(-1), to exp(-1) = 0.368, and the baseline
+    # by 1 - exp(-0.1) of the way to it: 1 - (1 - exp(-0.1)) (1 - exp(-1)) = 0.940; 0.368 < 0.5 * 0.940: lost.
+    assert detector.update(1.0, 0.0)
     assert detector.smoothed == pytest.approx(math.exp(-1.0))
-    # Half a second more: exp(-1) * exp(-0.5) = 0.223, lost.
-    assert detector.update(1.5, 0.0)
-    assert detector.smoothed == pytest.approx(math.exp(-1.5))
+    assert detector.baseline == pytest.approx(1 - (1 - math.exp(-0.1)) * (1 - math.exp(-1.0)))
+    # While lost the baseline holds.
+    detector.update(1.5, 0.0)
+    assert detector.baseline == pytest.approx(1 - (1 - math.exp(-0.1)) * (1 - math.exp(-1.0)))
     detector.reset()
-    assert not detector.lost and math.isnan(detector.smoothed)
+    assert not detector.lost and math.isnan(detector.smoothed) and math.isnan(detector.baseline)
 
 
 def test_thresholds_out_of_order_are_refused():

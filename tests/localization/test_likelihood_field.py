@@ -11,7 +11,7 @@ from conftest import box_room
 
 from localization.config import FilterConfig
 from localization.geometry import compose, relative, wrap_angle
-from localization.likelihood_field import LikelihoodFieldModel
+from localization.likelihood_field import LikelihoodFieldModel, obstacle_distances
 from localization.map import OccupancyGrid
 from localization.particle_filter import ParticleFilter
 from localization.raycast import range_method
@@ -186,7 +186,8 @@ def test_a_filter_with_the_likelihood_field_localises_from_noisy_scans():
     angles = np.linspace(-np.radians(135), np.radians(135), 541)
     exact = range_method(grid, "exact")
     rng = np.random.default_rng(100)
-    config = FilterConfig.from_mapping({"sensor_model": "likelihood_field", "num_particles": 300, "seed": 0})
+    settings = {"sensor_model": "likelihood_field", "num_particles": 300, "seed": 0, "motion_noise": (0.1, 0.1, 0.1)}
+    config = FilterConfig.from_mapping(settings)
     pf = ParticleFilter(grid, config=config)
     assert isinstance(pf.sensor_model, LikelihoodFieldModel)
     pf.initialize(truth[0] + [0.25, -0.2, 0.1], std=(0.3, 0.3, 0.15))
@@ -198,3 +199,11 @@ def test_a_filter_with_the_likelihood_field_localises_from_noisy_scans():
         errors.append([math.hypot(*(estimate[:2] - pose[:2])), abs(wrap_angle(estimate[2] - pose[2]))])
     position, heading = np.array(errors[-20:]).T
     assert position.max() < 0.05 and heading.max() < 0.02
+
+
+def test_only_the_surface_of_a_thick_wall_is_an_obstacle():
+    grid = box_room(10.0, wall_cells=4)  # walls 4 cells (0.2 m) thick around the free [-5, 5] m square
+    distances = obstacle_distances(grid, 2.0)
+    row = grid.height // 2
+    # From the outer edge inwards along the middle row: 3, 2, 1 cells to the inner face's cells, then 0.
+    np.testing.assert_allclose(distances[row, :5], [0.15, 0.1, 0.05, 0.0, 0.05], atol=1e-9)

@@ -87,8 +87,7 @@ def stata_loop(tmp_path):
 
 def filter_parameters(**changes):
     """The particle_filter node's settings from params/sim.yaml (200 particles, lookup table, lidar at 0.275 m),
-    with the filter settings of the scenario the bridge runs (its motion noise and hit spread), as a run of it
-    would localise: the tests check the bridge and the node, not how the lab's defaults cope with its slides."""
+    with the filter settings of the scenario the bridge runs, as a run of it would localise."""
     values = yaml.safe_load(SIM_PARAMS.read_text())["particle_filter"]["ros__parameters"]
     scenario = read_toml(ROOT / "scenarios" / "stata_disturbances.toml")["filter"]
     return {**values, **scenario, "seed": 1, **changes}
