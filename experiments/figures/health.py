@@ -118,20 +118,21 @@ def draw_health_panel(axes, run, t_range, particles=True):
         lw=1.0,
         zorder=2.5,
         gid="health",
-        label=f"health: share of the returns {within}the map's range",
+        label=f"health: share of returns {within}the map's range",
     )
     lost_below = filter_settings.get("lost_below")
     if lost_below is not None:
         smoothing = filter_settings.get("health_time_constant")
-        smoothed = f" (health smoothed over {smoothing:g} s)" if smoothing else ""
-        axes.axhline(
-            lost_below,
-            color="0.3",
-            lw=0.8,
-            ls=":",
-            zorder=2.2,
+        smoothed = f" smoothed over {smoothing:g} s" if smoothing else ""
+        # The threshold follows the detector's own baseline, so it is a legend entry, not a line at one level.
+        axes.plot(
+            [],
+            [],
+            color=LOST_FLAGGED,
+            lw=6.0,
+            alpha=0.5,
             gid="lost-below",
-            label=f"the detector flags below {lost_below:g}{smoothed}",
+            label=f"flagged: health{smoothed} < {lost_below:g} x its baseline",
         )
     if "lost_detected" in ts:
         axes.broken_barh(

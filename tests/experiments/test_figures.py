@@ -199,7 +199,7 @@ def test_the_health_panel_draws_the_health_and_the_spans_of_the_detector_and_the
     assert span_extents(health, "lost-detected") == [pytest.approx((3.0, 4.5)), pytest.approx((8.0, 9.9))]
     assert span_extents(health, "truly-lost") == [pytest.approx((2.5, 5.0))]
     (threshold,) = by_gid(health.lines, "lost-below")
-    assert list(threshold.get_ydata()) == [0.5, 0.5]
+    assert len(threshold.get_ydata()) == 0  # relative to the detector's baseline: a legend entry only
     # Lost 2.5 s, 1.5 s of it flagged; tracking 7.4 s (the last sample holds 0 s), 1.9 s of it flagged.
     assert health.get_title(loc="left") == (
         "truly lost 2.50 s of 9.90 s, the detector flagged 60.0 % of it; false alarms 25.7 % of the tracking time"
@@ -207,7 +207,8 @@ def test_the_health_panel_draws_the_health_and_the_spans_of_the_detector_and_the
     legend = legend_texts(figure)
     assert "lost detector flags the pose (3.40 s)" in legend
     assert "truly lost: position error above 0.5 m (2.50 s)" in legend
-    assert "health: share of the returns within 0.3 m of the map's range" in legend
+    assert "health: share of returns within 0.3 m of the map's range" in legend
+    assert "flagged: health smoothed over 0.3 s < 0.5 x its baseline" in legend
     assert health.get_xlabel() == "time (s)" and convergence.get_xlabel() == ""
     figure.canvas.draw()
 
