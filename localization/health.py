@@ -129,8 +129,11 @@ class ScanHealth:
         Returns
         -------
         float
-            In ``[0, 1]``; NaN when no beam agrees or passes through a wall (the scan says nothing).
+            In ``[0, 1]``; NaN when no beam agrees or passes through a wall (the scan says nothing) or the pose is
+            not finite.
         """
+        if not all(map(math.isfinite, pose[:3])):
+            return math.nan  # no pose to check the scan against
         theta = float(pose[2])
         lidar = np.array([pose[0] + self._offset * math.cos(theta), pose[1] + self._offset * math.sin(theta), theta])
         expected = self._rays.ranges(lidar, angles)[0] * self._scale

@@ -27,6 +27,8 @@ def test_health_is_the_share_of_returns_within_the_tolerance_and_beams_without_a
     short = ScanHealth(box_room(), SensorConfig(range_min=0.1), tolerance_m=0.3)
     assert short(np.zeros(3), np.array([WALL_M, 10.0, 0.05, WALL_M + 0.31]), FOUR_WAYS) == pytest.approx(1 / 2)
     assert math.isnan(health(np.zeros(3), np.full(4, math.nan), FOUR_WAYS))
+    for pose in ([math.nan, 0.0, 0.0], [0.0, 0.0, math.inf]):
+        assert math.isnan(health(np.array(pose), np.full(4, WALL_M), FOUR_WAYS))
 
 
 def test_a_return_short_of_the_map_says_nothing_and_one_through_a_wall_disagrees():
