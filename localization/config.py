@@ -80,15 +80,20 @@ class FilterConfig:
     initial_position_std: float = setting(0.1, "std of the initial particle cloud around a pose", "m", minimum=0.0)
     initial_heading_std: float = setting(0.1, "std of the initial particle headings around a pose", "rad", minimum=0.0)
     recovery: str = setting(
-        "off",
-        "how the filter relocalises: off (nav2 amcl's default too: measured, recovery's guesses take over "
-        "well-tracked clouds in look-alike hallways), health (inject particles while the lost detector flags the "
-        "pose, near the estimate first, then over the whole map) or augmented (Probabilistic Robotics' augmented "
-        "MCL on the scan likelihood)",
+        "health",
+        "how the filter relocalises: health (once the lost detector flags a pose far off, inject particles near "
+        "the estimate, then over the whole map, until it is found), augmented (Probabilistic Robotics' augmented "
+        "MCL on the scan likelihood) or off",
         choices=RECOVERY_MODES,
     )
     recovery_rate: float = setting(
-        2.0, "health recovery: share of the particles replaced per second while lost", "1/s", above=0.0
+        10.0, "health recovery: share of the particles replaced per second while searching", "1/s", above=0.0
+    )
+    recovery_below: float = setting(
+        0.4,
+        "health recovery: particles are injected only while the smoothed health is below this times its baseline",
+        above=0.0,
+        maximum=1.0,
     )
     recovery_local_s: float = setting(
         1.0,

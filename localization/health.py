@@ -198,3 +198,8 @@ class LostDetector:
 def _weight(dt: float, tau: float) -> float:
     """The weight of a sample ``dt`` s after the previous one in an average with time constant ``tau`` s."""
     return 1.0 if tau == 0.0 else -math.expm1(-dt / tau)
+
+
+def detector_says_searching(detector: LostDetector, below: float) -> bool:
+    """Whether the smoothed health is below ``below`` times the baseline: far enough off to search for the pose."""
+    return detector.baseline > 0.0 and detector.smoothed < below * detector.baseline

@@ -9,10 +9,11 @@ After each scan the filter scores its own health from the scan (:class:`~localiz
 share of returns that agree with the map seen from the estimate) and a detector with hysteresis decides whether
 the pose is lost (:class:`~localization.health.LostDetector`). Recovery (``recovery``):
 
-- ``"health"``: while the pose is lost, ``recovery_rate`` of the particles per second are replaced at resampling,
-  drawn around the estimate (``recovery_local_std``) for the first ``recovery_local_s`` seconds, then uniformly
-  over free space; while it is not, that rate times the smoothed health's shortfall from its baseline, around
-  the estimate;
+- ``"health"``: once the pose is lost and its smoothed health has fallen below ``recovery_below`` times the
+  detector's baseline (a pose far off, not one a little off: false alarms sit well above it), and until the pose is
+  found, ``recovery_rate`` of the particles per second are replaced at resampling, drawn around the estimate
+  (``recovery_local_std``) for the first ``recovery_local_s`` seconds, then uniformly over free space (the
+  default);
 - ``"augmented"``: augmented MCL (Probabilistic Robotics table 8.3) on the per-beam scan likelihood: particles are
   drawn over free space when its fast average falls below its slow one;
 - ``"off"``.
@@ -37,7 +38,7 @@ import numpy as np
 
 from localization.config import FilterConfig
 from localization.geometry import wrap_angle
-from localization.health import LostDetector, ScanHealth
+from localization.health import LostDetector, ScanHealth, detector_says_searching
 from localization.kld_sampling import kld_sample_count
 from localization.map import OccupancyGrid
 from localization.motion_model import AnyMotionModel, motion_model_from_config
@@ -212,6 +213,7 @@ class ParticleFilter:
         self.health = 0.0
         self._last_scan_s: float | None = None
         self._lost_since_s: float | None = None
+        self._searching = False
         # Weights for the estimate when they differ from _weights (after an injection).
         self._belief: np.ndarray | None = None
         n = self._initial_count(config.num_particles)
@@ -324,6 +326,7 @@ class ParticleFilter:
         self._detector.reset()
         self.health = 0.0
         self._last_scan_s = self._lost_since_s = None
+        self._searching = False
 
     def predict(self, odometry: Any) -> None:
         """Move every particle by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
@@ -435,23 +438,21 @@ class ParticleFilter:
         lost = self._detector.update(stamp_s, health)
         if not lost:
             self._lost_since_s = None
+            self._searching = False
         elif self._lost_since_s is None:
             self._lost_since_s = stamp_s
+        # Once far off, the search goes on until the pose is found, whatever the guesses do to the health meanwhile.
+        self._searching = self._searching or (
+            lost and detector_says_searching(self._detector, self.config.recovery_below)
+        )
         lost_for_s = 0.0 if self._lost_since_s is None else stamp_s - self._lost_since_s
         recovery = self.config.recovery
         local = False
         if recovery == "augmented":
             inject = self._injection_probability(log_prior, log_likelihood, beam_count)
-        elif recovery == "health":
-            # While lost, recovery_rate per second; while tracking, that rate scaled by how far the smoothed health
-            # is below its baseline, near the estimate: a cloud a little off keeps the diversity to close the gap,
-            # while a cloud on the pose loses nothing.
-            detector = self._detector
-            known = detector.baseline > 0.0  # False while NaN: no scan with returns yet
-            shortfall = max(0.0, 1.0 - detector.smoothed / detector.baseline) if known else 0.0
-            rate = self.config.recovery_rate * (1.0 if lost else shortfall)
-            inject = -math.expm1(-rate * dt)
-            local = not lost or lost_for_s < self.config.recovery_local_s
+        elif recovery == "health" and self._searching:
+            inject = -math.expm1(-self.config.recovery_rate * dt)
+            local = lost_for_s < self.config.recovery_local_s
         else:
             inject = 0.0
         resampling = self.config.resampling

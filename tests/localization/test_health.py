@@ -10,7 +10,7 @@ from conftest import box_room
 from hypothesis import given
 from hypothesis import strategies as st
 
-from localization.health import HealthConfig, LostDetector, ScanHealth
+from localization.health import HealthConfig, LostDetector, ScanHealth, detector_says_searching
 from localization.sensor_model import SensorConfig
 
 # The four walls of the 10 m box room seen from its centre; a range reaches half a cell into the first blocked
@@ -106,3 +106,11 @@ def test_the_smoothed_health_stays_within_the_scores_seen(scores):
         assert min(seen) - 1e-12 <= detector.smoothed <= max(seen) + 1e-12
     else:
         assert math.isnan(detector.smoothed) and not detector.lost
+
+
+def test_only_a_pose_far_off_starts_a_search():
+    detector = LostDetector(HealthConfig(health_time_constant=0.0))
+    detector.update(0.0, 0.95)  # the baseline: 0.95; lost below 0.76, searching below 0.38 at recovery_below 0.4
+    assert detector.update(1.0, 0.6) and not detector_says_searching(detector, 0.4)  # a false alarm's level
+    assert detector.update(2.0, 0.2) and detector_says_searching(detector, 0.4)  # a kidnapping's
+    assert not detector_says_searching(LostDetector(HealthConfig()), 0.4)  # no health yet
