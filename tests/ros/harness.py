@@ -35,6 +35,14 @@ from localization.ros.node import MAP_QOS, ParticleFilterNode
 from localization.ros.scan_messages import scan_to_msg
 
 T0 = 1000.0  # epoch of the synthetic runs' stamps, s
+FAST = {
+    "map_yaml": "basement_loop",
+    "range_method": "ray_marching",
+    "num_particles": 200,
+    "seed": 3,
+    "lidar_offset_x": 0.275,
+}
+"""Node parameters of a filter that starts fast on the project's own map (no lookup table to build)."""
 RVIZ_COVARIANCE = np.diag([0.25, 0.25, 0.0685])  # what RViz's "2D Pose Estimate" sends
 DEADLINE_S = 20.0
 

@@ -18,19 +18,12 @@ from localization.map import load_map
 from localization.ros.bench.synthetic_car import SyntheticCar, timeline
 from localization.ros.conversions import covariance_from_ros
 
-from .harness import T0
+from .harness import FAST, T0
 
 START = np.array([5.0, 0.0, 0.0])  # basement_loop's long hallway, as in test_pipeline.py
 # The car turned a quarter turn in place: the cloud from /initialpose (0.26 rad of heading spread around 0) cannot
 # explain its scans, and almost no beam agrees with the map seen from the estimate.
 KIDNAPPED = START + np.array([0.0, 0.0, math.pi / 2])
-FAST = {
-    "map_yaml": "basement_loop",
-    "range_method": "ray_marching",
-    "num_particles": 200,
-    "seed": 3,
-    "lidar_offset_x": 0.275,
-}
 NAME = "particle_filter: localization"
 SCAN_PERIOD_S = 0.025
 

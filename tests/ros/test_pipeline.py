@@ -19,17 +19,10 @@ from localization.ros.conversions import (
     stamp_to_seconds,
 )
 
-from .harness import T0, all_finite, transform_to_pose
+from .harness import FAST, T0, all_finite, transform_to_pose
 
 START = np.array([5.0, 0.0, 0.0])  # in basement_loop's long hallway, with doorways and an alcove in range
 INITIAL_GUESS = START + np.array([0.5, 0.3, 0.1])  # 0.58 m and 0.1 rad off
-FAST = {
-    "map_yaml": "basement_loop",
-    "range_method": "ray_marching",
-    "num_particles": 200,
-    "seed": 3,
-    "lidar_offset_x": 0.275,
-}
 
 
 @pytest.fixture(scope="module")
