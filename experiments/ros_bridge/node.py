@@ -204,7 +204,10 @@ class SimulatorBridge(ParameterizedNode):
 
     def _poll_filter(self):
         if not (self._scan_pub.get_subscription_count() and self._initial_pose_pub.get_subscription_count()):
-            self._log.info("waiting for a node to subscribe to /scan and /initialpose", once=True)
+            # Repeated while waiting: a line logged once may reach /rosout before a new subscriber is matched.
+            self._log.info(
+                "waiting for a node to subscribe to /scan and /initialpose", throttle_duration_sec=WARNING_PERIOD_S
+            )
             return
         self.destroy_timer(self._poll_timer)
         self._send_initial_pose()
