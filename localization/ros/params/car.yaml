@@ -14,5 +14,7 @@ particle_filter:
     scan_theta_discretization: 500
     lidar_scale_to_map_scale: 1.0
     lidar_offset_x: 0.275
+    body_front: 0.45  # the RSS car's front bumper ahead of base_link (the rear axle), m: walls stop it
+    body_rear: 0.13  # its back, behind base_link, m
     deterministic: false
     range_method: lookup
