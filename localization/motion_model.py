@@ -115,6 +115,14 @@ class MotionConfig:
         minimum=0.0,
     )
     deterministic: bool = setting(False, "if true, the motion model adds no noise")
+    # The real logs' twists reach 123 m/s and 216 rad/s: their stamps, moved onto a monotonic clock, turn small
+    # displacements over tiny intervals into high rates. The limits catch a broken message, not a fast car.
+    max_odometry_speed: float = setting(
+        1000.0, "odometry twists faster than this are ignored with a warning", "m/s", above=0.0
+    )
+    max_odometry_yaw_rate: float = setting(
+        1000.0, "odometry twists turning faster than this are ignored with a warning", "rad/s", above=0.0
+    )
 
     def __post_init__(self) -> None:
         check_settings(self)

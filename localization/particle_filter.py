@@ -271,7 +271,7 @@ class ParticleFilter:
                 if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
                     raise ValueError(f"initial covariance must be a finite 3x3 matrix, got shape {covariance.shape}")
                 # eigh of the symmetric part tolerates the semi-definite covariances RViz sends.
-                values, vectors = np.linalg.eigh((covariance + covariance.T) / 2)
+                values, vectors = np.linalg.eigh(covariance / 2 + covariance.T / 2)
                 offsets = (self.rng.standard_normal((n, 3)) * np.sqrt(np.clip(values, 0.0, None))) @ vectors.T
             else:
                 c = self.config
@@ -389,7 +389,7 @@ class ParticleFilter:
         angles = np.asarray(angles, dtype=float)
         if ranges.shape != angles.shape or ranges.ndim != 1 or ranges.size == 0:
             raise ValueError(f"a scan needs as many ranges as angles, got {ranges.shape} and {angles.shape}")
-        beams, beam_angles = self._beams_for(angles)
+        beams, beam_angles = self.beams_for(angles)
         with self._lock:
             if stamp_s is None:
                 stamp_s = (self._last_scan_s or 0.0) + NOMINAL_SCAN_PERIOD_S
@@ -397,7 +397,7 @@ class ParticleFilter:
             log_likelihood = self.sensor_model.log_likelihood(self._particles, beam_ranges, beam_angles)
             self._weigh(log_likelihood, beams.size, beam_ranges, beam_angles, float(stamp_s))
 
-    def _beams_for(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def beams_for(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The scored beams' indices into a scan and their angles (read-only), computed once per scan geometry.
 
         A scan with the first and last angle and the count of the previous one has its geometry (a lidar sends

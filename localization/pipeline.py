@@ -38,6 +38,15 @@ from localization.pose_estimate import PoseEstimate
 SCAN_GAP_WARNING_S = 1.0
 """A scan arriving this long after the previous one is used, with a warning (dropped messages, a paused source)."""
 
+SCAN_CLOCK_TOLERANCE_S = 1.0
+"""How far, s, a scan's stamp may stray from the odometry's and from the scans' own clock before it is dropped.
+
+A scan stamped this much ahead of both the newest odometry message and the previous scan, or stamped back by any
+amount while the odometry clock has not gone back too, is dropped with a warning. A second scan that continues
+the dropped one's clock (within this tolerance after it) is used: the lidar's clock really moved (a reset, dead
+odometry), and the scans cannot be held back for ever.
+"""
+
 
 @dataclass(frozen=True)
 class PipelineWarning:
@@ -70,6 +79,22 @@ def _count_suspicious(ranges: np.ndarray) -> int:
         if math.isnan(r) or (math.isfinite(r) and r < 0.0):
             count += 1
     return count
+
+
+def _covariance_fault(covariance: np.ndarray, grid: OccupancyGrid) -> str | None:
+    """Why a covariance of x, y, theta (m^2, rad^2) cannot spread the initial particles, or None.
+
+    Beyond the map's diagonal in position, or a full turn in heading, a spread says nothing the map does not.
+    """
+    if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
+        return "is not finite or not 3x3"
+    variances = np.diag(covariance)
+    if np.any(variances < 0.0):
+        return f"has a negative variance ({variances.tolist()})"
+    diagonal_m = math.hypot(grid.width, grid.height) * grid.resolution
+    if max(variances[0], variances[1]) > diagonal_m**2 or variances[2] > (2 * math.pi) ** 2:
+        return f"spreads beyond the map ({diagonal_m:.1f} m across) or a full turn: variances {variances.tolist()}"
+    return None
 
 
 def _seconds(stamp_ns: Any) -> float:
@@ -122,13 +147,16 @@ class Localizer:
         self.rng = np.random.default_rng(None if seed < 0 else seed) if rng is None else rng
         self.warnings: list[PipelineWarning] = []
         self._on_warning = on_warning if on_warning is not None else self.warnings.append
-        self._twists = TwistIntegrator(max_dt=max_odometry_dt)
+        motion = self.config.motion
+        self._twists = TwistIntegrator(max_odometry_dt, motion.max_odometry_speed, motion.max_odometry_yaw_rate)
         self._lock = threading.RLock()
         self._filter: ParticleFilter | None = None
         self._initialized = False
-        self._last_scan_ns: int | None = None
+        self._last_scan_ns: int | None = None  # the latest scan used
+        self._received_scan_ns: int | None = None  # the latest scan with an integer stamp, used or not
         self._latest: PoseEstimate | None = None
         self._checked_angles: np.ndarray | None = None
+        self._beam_geometry: tuple[int, float, float] | None = None  # (count, first, last) of the latest scan
         if grid is not None:
             self._filter = ParticleFilter(grid, rng=self.rng, config=self.config)
 
@@ -146,6 +174,11 @@ class Localizer:
     def latest(self) -> PoseEstimate | None:
         """The estimate of the latest scan used, or None before the first."""
         return self._latest
+
+    @property
+    def odometry_clock_s(self) -> float | None:
+        """Stamp, seconds, of the newest odometry message integrated, or None before the first."""
+        return self._twists.latest_message_stamp
 
     def _warn(self, stamp_ns: int | None, source: str, message: str) -> None:
         self._on_warning(PipelineWarning(stamp_ns, source, message))
@@ -221,16 +254,17 @@ class Localizer:
             covariance = np.asarray(covariance, dtype=float)
         except (TypeError, ValueError):
             covariance = np.full((3, 3), np.nan)
-        if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
+        fault = _covariance_fault(covariance, pf.grid)
+        if fault is not None:
             self._warn(
                 stamp_ns,
                 "initial_pose",
-                "the initial pose's covariance is not finite or not 3x3; spreading the particles by "
-                "initial_position_std and initial_heading_std instead",
+                f"the initial pose's covariance {fault}; spreading the particles by initial_position_std and "
+                "initial_heading_std instead",
             )
             pf.initialize(pose)
         elif np.count_nonzero(covariance - np.diag(np.diag(covariance))) == 0:
-            pf.initialize(pose, std=np.sqrt(np.clip(np.diag(covariance), 0.0, None)))
+            pf.initialize(pose, std=np.sqrt(np.diag(covariance)))
         else:
             pf.initialize(pose, covariance=covariance)
 
@@ -314,6 +348,7 @@ class Localizer:
             if scan is None or not self._accept_scan_stamp(stamp_ns):
                 return None
             ranges, angles = scan
+            self._warn_if_beams_capped(pf, stamp_ns, angles)
             ahead = self._twists.advance(stamp_ns / 1e9)
             if ahead.odometry is not None:
                 self._predict(pf, stamp_ns, ahead.odometry)
@@ -360,16 +395,60 @@ class Localizer:
             )
         return ranges, angles
 
+    def _warn_if_beams_capped(self, pf: ParticleFilter, stamp_ns: int, angles: np.ndarray) -> None:
+        """Warn, once per scan geometry, when the field of view holds fewer beams than the filter scores."""
+        geometry = (angles.size, float(angles[0]), float(angles[-1]))
+        if geometry == self._beam_geometry:
+            return
+        self._beam_geometry = geometry
+        scored, wanted = pf.beams_for(angles)[0].size, self.config.sensor.num_beams_per_particle
+        if scored < wanted:
+            self._warn(
+                stamp_ns,
+                "scan",
+                f"num_beams_per_particle = {wanted}, but the scan has only {scored} beams in scan_field_of_view: "
+                f"scoring each of those {scored} once",
+            )
+
     def _accept_scan_stamp(self, stamp_ns: int) -> bool:
-        previous, self._last_scan_ns = self._last_scan_ns, stamp_ns
+        """Whether a scan's stamp fits the scans before it and the odometry clock (:data:`SCAN_CLOCK_TOLERANCE_S`)."""
+        previous, received = self._last_scan_ns, self._received_scan_ns
+        self._received_scan_ns = stamp_ns
         if previous is None:
+            self._last_scan_ns = stamp_ns
             return True
         dt = (stamp_ns - previous) * 1e-9
         if dt == 0.0:
             self._warn(stamp_ns, "scan", "ignored a scan with the same stamp as the previous one: a duplicate")
             return False
+        tolerance = SCAN_CLOCK_TOLERANCE_S
+        odometry = self.odometry_clock_s
+        if self._twists.pending_backward_stamp is not None:  # the odometry may be restarting too
+            odometry = self._twists.pending_backward_stamp
+        since_odometry = math.nan if odometry is None else stamp_ns * 1e-9 - odometry
+        after_dropped = math.nan if received is None or received == previous else (stamp_ns - received) * 1e-9
+        continues_dropped = 0.0 < after_dropped <= tolerance
         if dt < 0.0:
-            self._warn(stamp_ns, "scan", f"scan stamp went back {-dt:.3f} s (a bag loop or a reset?); using it")
+            odometry_went_back = odometry is not None and odometry < previous * 1e-9
+            odometry_went_back = odometry_went_back and abs(since_odometry) <= tolerance
+            if not (-dt > tolerance and (odometry_went_back or continues_dropped)):
+                self._warn(
+                    stamp_ns,
+                    "scan",
+                    f"ignored a scan stamped {-dt:.3f} s before the previous one, while the odometry clock did not "
+                    "go back (out of order?)",
+                )
+                return False
+            self._warn(stamp_ns, "scan", f"scan clock went back {-dt:.3f} s (a bag loop or a reset): following it")
+        elif since_odometry > tolerance and dt > tolerance and not continues_dropped:
+            self._warn(
+                stamp_ns,
+                "scan",
+                f"ignored a scan stamped {since_odometry:.3f} s after the newest odometry message and {dt:.3f} s "
+                "after the previous scan: its clock disagrees with both",
+            )
+            return False
         elif dt > SCAN_GAP_WARNING_S:
             self._warn(stamp_ns, "scan", f"{dt:.3f} s since the previous scan (dropped messages or a paused source?)")
+        self._last_scan_ns = stamp_ns
         return True

@@ -406,20 +406,21 @@ class LidarModel(abc.ABC):
 
         Returns
         -------
-        ndarray of int64, shape (num_beams_per_particle,)
-            Indices into the scan, nearest to evenly spaced angles over ``scan_field_of_view`` (clipped to the
-            scan's own extent).
+        ndarray of int64, shape (B,)
+            Increasing indices into the scan, nearest to ``num_beams_per_particle`` evenly spaced angles over
+            ``scan_field_of_view`` (clipped to the scan's own extent). Each beam is scored once, so ``B`` is
+            smaller than asked for when the field of view holds fewer beams.
         """
         scan_angles = np.asarray(scan_angles, dtype=float)
         if scan_angles.size < 2:
-            return np.zeros(self.config.num_beams_per_particle if scan_angles.size else 0, dtype=np.int64)
+            return np.zeros(scan_angles.size, dtype=np.int64)
         half = self.config.scan_field_of_view / 2
         lo, hi = max(-half, scan_angles[0]), min(half, scan_angles[-1])
         targets = np.linspace(lo, hi, self.config.num_beams_per_particle)
         right = np.clip(np.searchsorted(scan_angles, targets), 1, scan_angles.size - 1)
         left = right - 1
         nearer_left = (targets - scan_angles[left]) <= (scan_angles[right] - targets)
-        return np.where(nearer_left, left, right)
+        return np.unique(np.where(nearer_left, left, right))
 
 
 class SensorModel(LidarModel):

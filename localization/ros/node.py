@@ -33,11 +33,12 @@ only the time since the previous message.
 The node turns messages into the pipeline's plain values and its answers into messages; every check of a
 message's content is the pipeline's (:mod:`localization.pipeline`), so the node, the bag replay and the simulator
 runs treat one message alike. A scan whose ranges and angles disagree or whose ``angle_increment`` is 0 or not
-finite, a repeated scan stamp, a non-finite twist or odometry stamp, a non-finite pose on /initialpose and a map
-that cannot be used each give a throttled warning and are dropped; a scan stamped backwards or after a gap, an
-odometry stamp going backwards (integration restarts) or jumping (integrated over ``max_odometry_dt`` only) and a
-non-finite /initialpose covariance (the default spread is used) give a warning and are used. The node keeps
-running and never publishes a non-finite number.
+finite, a repeated scan stamp, a scan stamp that strays from the odometry clock, a non-finite or implausible
+twist, an odometry stamp going back, a non-finite pose on /initialpose and a map that cannot be used each give a
+throttled warning and are dropped; a scan after a gap, a reset of both clocks, an odometry gap (integrated over
+``max_odometry_dt`` only) and a non-finite /initialpose covariance (the default spread is used) give a warning
+and are used (:class:`~localization.pipeline.Localizer` has the rules). The node keeps running and never
+publishes a non-finite number.
 
 Message stamps are used throughout, so ``use_sim_time`` needs nothing more than /clock, which only the node's own
 clock follows; a message stamped 0 gets the node's clock time instead. Before each scan update the pipeline moves

@@ -173,7 +173,8 @@ def test_the_initial_option_places_the_first_cloud(recorded):
 
 def _write_bag(path, scans, odometry, initial_poses=()):
     """A small bag of ``(stamp_s, ranges, angle_increment)`` scans, ``(stamp_s, twist)`` odometry and
-    ``(stamp_s, quaternion)`` initial poses, through the recorder's own message builder."""
+    ``(stamp_s, quaternion)`` initial poses, through the recorder's own message builder. A scan may have a fourth
+    item: its header's stamp, when it differs from the time it was logged at."""
     from rosbags.rosbag2 import Writer
 
     from experiments.bags import _Messages, _typestore
@@ -201,8 +202,10 @@ def _write_bag(path, scans, odometry, initial_poses=()):
             )
         for stamp, twist in odometry:
             write("odom", stamp, build.odometry(stamp, "odom", "base_link", [0.0, 0.0, 0.0], twist=twist))
-        for stamp, ranges, increment in scans:
-            message = LaserScan(stamp, -1.0, increment, 0.0, 0.05, 10.0, np.asarray(ranges, dtype=np.float32))
+        for stamp, ranges, increment, *header_stamp in scans:
+            message = LaserScan(
+                (header_stamp or [stamp])[0], -1.0, increment, 0.0, 0.05, 10.0, np.asarray(ranges, dtype=np.float32)
+            )
             write("scan", stamp, build.scan(message, message.ranges))
 
 
@@ -223,6 +226,22 @@ def test_bad_messages_in_a_bag_are_dropped_with_warnings(tmp_path):
     assert any(m.startswith("gap of 1.100000 s in odometry") for m in messages)  # since the last scan's stamp
     patient = replay_bag(tmp_path / "bad", grid, FilterConfig(), options=ReplayOptions(max_odometry_dt=2.0))
     assert not any(w["message"].startswith("gap of") for w in patient.warnings)
+
+
+def test_scans_stamped_backwards_in_a_bag_are_dropped_and_time_never_runs_back(tmp_path):
+    # Issue #13 S5: the replay used them as they came, and time ran backwards in timeseries.csv.
+    occupied = np.ones((80, 80), dtype=bool)
+    occupied[1:-1, 1:-1] = False
+    grid = OccupancyGrid(occupied, np.ones_like(occupied), 0.05, [-2.0, -2.0, 0.0], name="box")
+    good = np.full(41, 2.0)
+    header_stamps = [0.1, 0.2, 0.15, 0.3, 0.05, 0.4, 0.5]
+    scans = [(0.1 * (k + 1), good, 0.05, stamp) for k, stamp in enumerate(header_stamps)]
+    odometry = [(0.02 * k, (0.0, 0.0, 0.0)) for k in range(40)]
+    _write_bag(tmp_path / "backwards", scans, odometry, initial_poses=[(0.0, (0.0, 1.0))])
+    record = replay_bag(tmp_path / "backwards", grid, FilterConfig())
+    np.testing.assert_allclose(record.timeseries["t"] - record.timeseries["t"][0], [0.0, 0.1, 0.2, 0.3, 0.4])
+    dropped = [w for w in record.warnings if "before the previous one" in w["message"]]
+    assert [round(w["t"], 3) for w in dropped] == [0.15, 0.05]
 
 
 def test_an_unknown_key_in_a_params_file_is_an_error_and_a_lab_key_is_a_note(recorded, tmp_path, capsys):

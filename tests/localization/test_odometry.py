@@ -31,18 +31,63 @@ def test_a_message_integrates_its_own_twist_over_the_time_since_the_previous():
 
 
 @pytest.mark.parametrize("new_stamp", [5.25, 3.5])
-def test_repeated_or_backward_stamp_warns_and_restarts(new_stamp):
+def test_a_repeated_or_backward_stamp_is_ignored_and_the_clock_kept(new_stamp):
     integrator = TwistIntegrator()
     integrator.step(5.0, 1.0, 0.0, 0.0)
     integrator.step(5.25, 1.0, 0.0, 0.0)
     step = integrator.step(new_stamp, 1.0, 0.0, 0.0)
     assert step.odometry is None
     assert "5.250000" in step.warning and f"{new_stamp:.6f}" in step.warning
-    assert "restart" in step.warning
-    # The integrator restarted from the new stamp: the next message covers 0.02 s only.
-    following = integrator.step(new_stamp + 0.02, 1.0, 0.0, 0.0)
+    assert integrator.previous_stamp == 5.25
+    # A glitch: the next message continues the old clock and covers 0.02 s since 5.25, not the jump.
+    following = integrator.step(5.27, 1.0, 0.0, 0.0)
     assert following.warning is None
     np.testing.assert_allclose(following.odometry, [0.02, 0.0, 0.0], atol=1e-12)
+
+
+def test_a_clock_that_restarts_is_followed_from_the_second_message_on_it():
+    integrator = TwistIntegrator()
+    integrator.step(5.0, 1.0, 0.0, 0.0)
+    integrator.step(5.25, 1.0, 0.0, 0.0)
+    assert integrator.step(3.5, 1.0, 0.0, 0.0).odometry is None
+    restarted = integrator.step(3.52, 2.0, 0.0, 0.0)  # after 3.5: the clock went back there
+    assert "restarted at 3.500000" in restarted.warning
+    np.testing.assert_allclose(restarted.odometry, [0.04, 0.0, 0.0], atol=1e-12)  # 2 m/s over 0.02 s
+    assert integrator.previous_stamp == 3.52
+    assert integrator.step(3.54, 1.0, 0.0, 0.0).warning is None
+
+
+def test_a_stamp_two_seconds_back_on_every_seventh_message_costs_only_those_messages():
+    # Issue #13 S1: each jump back used to restart the clock, and the next good message integrated 2 s.
+    integrator = TwistIntegrator()
+    pose, warnings = np.zeros(3), 0
+    for k in range(351):  # 7 s at 50 Hz, 1 m/s
+        stamp = k * 0.02 - (2.0 if k % 7 == 6 else 0.0)
+        step = integrator.step(stamp, 1.0, 0.0, 0.0)
+        warnings += step.warning is not None
+        if step.odometry is not None:
+            pose = compose(pose, step.odometry)
+    assert warnings == 50
+    np.testing.assert_allclose(pose, [7.0, 0.0, 0.0], atol=1e-9)  # every good message covers its own 0.02 s
+
+
+@pytest.mark.parametrize(
+    ("twist", "expected"),
+    [((31.0, 0.0, 0.0), "speed of 31 m/s"), ((0.0, -30.5, 0.0), "speed of 30.5"), ((1.0, 0.0, 1e300), "yaw rate")],
+)
+def test_an_implausible_twist_is_ignored_and_the_previous_stamp_kept(twist, expected):
+    integrator = TwistIntegrator(max_speed=30.0, max_yaw_rate=30.0)
+    integrator.step(0.0, 1.0, 0.0, 0.0)
+    step = integrator.step(0.02, *twist)
+    assert step.odometry is None and expected in step.warning
+    np.testing.assert_allclose(integrator.step(0.04, 1.0, 0.0, 0.0).odometry, [0.04, 0.0, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["max_speed", "max_yaw_rate"])
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan])
+def test_the_twist_limits_must_be_positive(name, bad):
+    with pytest.raises(ValueError, match=name):
+        TwistIntegrator(**{name: bad})
 
 
 def test_a_gap_is_clamped_to_max_dt_with_a_warning():
@@ -157,3 +202,14 @@ def test_advance_extrapolates_the_latest_twist_and_a_late_message_is_absorbed():
     assert "not after the previous stamp" in twists.step(0.01, 1.0, 0.0, 0.0).warning
     twists.step(1.0, 1.0, 0.0, 0.5)
     np.testing.assert_allclose(twists.advance(3.0).odometry, integrate_twist(1.0, 0.0, 0.5, twists.max_dt))
+
+
+def test_a_scan_stamped_an_hour_ahead_cannot_make_the_later_messages_late():
+    # Issue #13 S1: advance(now + 1 h) used to move the clock there, and no later message moved the particles.
+    twists = TwistIntegrator(max_dt=0.5)
+    twists.step(0.0, 1.0, 0.0, 0.0)
+    twists.step(0.02, 1.0, 0.0, 0.0)
+    np.testing.assert_allclose(twists.advance(3600.0).odometry, [0.5, 0.0, 0.0])  # max_dt past the newest message
+    assert twists.previous_stamp == 0.52
+    assert twists.step(0.5, 1.0, 0.0, 0.0).odometry is None  # within the stretch extrapolated: late
+    np.testing.assert_allclose(twists.step(0.54, 1.0, 0.0, 0.0).odometry, [0.02, 0.0, 0.0], atol=1e-12)

@@ -171,19 +171,73 @@ def test_nan_and_negative_ranges_are_used_with_a_warning_and_infinities_silently
     assert "invalid_ranges='max'" in warning.message and str(warning).startswith("t=0.005: scan: ")
 
 
-def test_scan_stamps_a_duplicate_is_dropped_a_step_back_and_a_gap_are_used(room):
+def test_scan_stamps_a_duplicate_and_a_step_back_are_dropped_and_a_gap_is_used(room):
     localizer = still_localizer(room)
     scan = true_scan(room, [0.0, 0.0, 0.0])
     assert localizer.on_scan(1000 * MS, scan, ANGLES) is not None
     assert localizer.on_scan(1000 * MS, scan, ANGLES) is None
-    assert localizer.on_scan(900 * MS, scan, ANGLES) is not None
+    assert localizer.on_scan(900 * MS, scan, ANGLES) is None
     assert localizer.on_scan(3000 * MS, scan, ANGLES) is not None
     assert localizer.on_scan(4000.5 * MS, scan, ANGLES) is None  # not integer nanoseconds
     messages = [w.message for w in localizer.warnings]
     assert "same stamp" in messages[0]
-    assert messages[1].startswith("scan stamp went back 0.100 s")
-    assert messages[2].startswith("2.100 s since the previous scan")
+    assert messages[1].startswith("ignored a scan stamped 0.100 s before the previous one")
+    assert messages[2].startswith("2.000 s since the previous scan")
     assert "expected integer nanoseconds" in messages[3]
+    assert [e.stamp_ns for e in [localizer.latest]] == [3000 * MS]
+
+
+def odometry_and_scans(localizer, room, scan_stamps_s, odometry_until_s, odometry_from_s=0.0):
+    """Feed still odometry at 50 Hz from ``odometry_from_s`` up to each scan, until ``odometry_until_s``, then the
+    scan; the stamps (s) of the scans used."""
+    scan = true_scan(room, [0.0, 0.0, 0.0])
+    used, odometry_s = [], odometry_from_s
+    for stamp_s in scan_stamps_s:
+        while odometry_s <= min(stamp_s, odometry_until_s):
+            localizer.on_odometry(round(odometry_s * 1e9), 0.0, 0.0, 0.0)
+            odometry_s = round(odometry_s + 0.02, 9)
+        if localizer.on_scan(round(stamp_s * 1e9), scan, ANGLES) is not None:
+            used.append(stamp_s)
+    return used
+
+
+def test_a_scan_stamped_an_hour_ahead_is_dropped_and_odometry_still_moves_the_particles(room):
+    # Issue #13 S1: the scan at +1 h moved the odometry clock there, and nothing moved the particles after it.
+    localizer = still_localizer(room)
+    used = odometry_and_scans(localizer, room, [0.025, 0.05, 3600.075], odometry_until_s=0.06)
+    used += odometry_and_scans(localizer, room, [0.1, 0.125], odometry_until_s=0.12, odometry_from_s=0.08)
+    assert used == [0.025, 0.05, 0.1, 0.125]
+    (warning,) = localizer.warnings
+    assert "3600.015 s after the newest odometry message" in warning.message
+    localizer.on_odometry(140 * MS, 1.0, 0.0, 0.0)
+    localizer.on_odometry(160 * MS, 1.0, 0.0, 0.0)
+    assert localizer.filter.particles[0, 0] == pytest.approx(0.035)  # 1 m/s from the scan at 0.125 s to 0.16 s
+
+
+def test_scans_on_their_own_clock_are_followed_from_the_second_one(room):
+    # The odometry died at 0.1 s: the scans go on, the first after a long pause is dropped, the next is used.
+    localizer = still_localizer(room)
+    used = odometry_and_scans(localizer, room, [0.025, 0.05, 0.075, 0.5, 0.9, 1.3, 5.0, 5.025], odometry_until_s=0.1)
+    assert used == [0.025, 0.05, 0.075, 0.5, 0.9, 1.3, 5.025]
+    dropped, gap = (w.message for w in localizer.warnings)
+    assert "4.900 s after the newest odometry message and 3.700 s after the previous scan" in dropped
+    assert gap.startswith("3.725 s since the previous scan")
+
+
+def test_a_reset_of_both_clocks_is_followed_and_a_lone_scan_going_back_is_not(room):
+    localizer = still_localizer(room)
+    scan = true_scan(room, [0.0, 0.0, 0.0])
+    for stamp_ms in (0, 20, 40):
+        localizer.on_odometry(stamp_ms * MS, 0.0, 0.0, 0.0)
+    assert localizer.on_scan(45 * MS, scan, ANGLES) is not None
+    assert localizer.on_scan(5 * MS, scan, ANGLES) is None  # 40 ms back: out of order
+    for stamp_ms in (40_000, 40_020, 40_040):  # a loop of a bag: both clocks jump
+        localizer.on_odometry(stamp_ms * MS, 0.0, 0.0, 0.0)
+    assert localizer.on_scan(40_045 * MS, scan, ANGLES) is not None
+    for stamp_ms in (0, 20):  # and back again to the start
+        localizer.on_odometry(stamp_ms * MS, 0.0, 0.0, 0.0)
+    assert localizer.on_scan(25 * MS, scan, ANGLES) is not None
+    assert "scan clock went back 40.020 s" in localizer.warnings[-1].message
 
 
 @pytest.mark.parametrize("twist", [(math.nan, 0.0, 0.0), (1.0, 0.0, math.inf)])
@@ -197,8 +251,24 @@ def test_a_non_finite_twist_never_raises_and_never_reaches_a_pose(room, twist):
     assert [w.source for w in localizer.warnings] == ["odometry"]
 
 
+def test_an_implausible_twist_is_ignored_with_a_warning_naming_the_limit(room):
+    localizer = still_localizer(room)
+    localizer.on_odometry(0, 0.0, 0.0, 0.0)
+    assert not localizer.on_odometry(20 * MS, 1e300, 0.0, 0.0)
+    assert not localizer.on_odometry(30 * MS, 0.0, 0.0, -1500.0)
+    estimate = localizer.on_scan(40 * MS, true_scan(room, [0.0, 0.0, 0.0]), ANGLES)
+    np.testing.assert_allclose(estimate.mean, [0.0, 0.0, 0.0], atol=1e-12)
+    first, second = (w.message for w in localizer.warnings)
+    assert "speed of 1e+300 m/s, above max_speed = 1000 m/s" in first
+    assert "yaw rate of -1500 rad/s, beyond max_yaw_rate = 1000 rad/s" in second
+
+
+# Past the plausibility limits, the filter's own guards still keep a huge displacement from any pose.
+NO_TWIST_LIMIT = {"max_odometry_speed": 1e308, "max_odometry_yaw_rate": 1e308}
+
+
 def test_an_absurd_twist_never_raises_and_no_estimate_it_spoils_is_returned(room):
-    localizer = still_localizer(room, walls_stop_particles=False)
+    localizer = still_localizer(room, walls_stop_particles=False, **NO_TWIST_LIMIT)
     localizer.on_odometry(0, 0.0, 0.0, 0.0)
     localizer.on_odometry(20 * MS, 1e300, 0.0, 0.0)
     estimate = localizer.on_scan(30 * MS, true_scan(room, [0.0, 0.0, 0.0]), ANGLES)
@@ -207,7 +277,7 @@ def test_an_absurd_twist_never_raises_and_no_estimate_it_spoils_is_returned(room
 
 
 def test_walls_stop_an_absurd_twist_and_the_estimate_stays_where_the_car_is(room):
-    localizer = still_localizer(room)
+    localizer = still_localizer(room, **NO_TWIST_LIMIT)
     localizer.on_odometry(0, 0.0, 0.0, 0.0)
     localizer.on_odometry(20 * MS, 1e300, 0.0, 0.0)
     estimate = localizer.on_scan(30 * MS, true_scan(room, [0.0, 0.0, 0.0]), ANGLES)
@@ -224,6 +294,9 @@ def test_walls_stop_an_absurd_twist_and_the_estimate_stays_where_the_car_is(room
         ("here", None, "not 3 finite numbers", False),
         ([0.0, 0.0, 0.0], np.full((3, 3), np.nan), "covariance is not finite", True),
         ([0.0, 0.0, 0.0], np.eye(2), "covariance is not finite or not 3x3", True),
+        ([0.0, 0.0, 0.0], np.diag([0.1, -0.1, 0.1]), "covariance has a negative variance", True),
+        ([0.0, 0.0, 0.0], np.diag([0.1, 0.1, 40.0]), "spreads beyond the map (8.6 m across) or a full turn", True),
+        ([0.0, 0.0, 0.0], np.full((3, 3), 9e307), "spreads beyond the map", True),
     ],
 )
 def test_a_bad_initial_pose_is_warned_about(room, pose, covariance, warned, placed):
@@ -240,3 +313,16 @@ def test_warnings_go_to_the_callback_when_one_is_given(room):
     localizer = Localizer(room, FilterConfig(), on_warning=heard.append)
     localizer.on_scan(0, np.ones(1081), ANGLES)
     assert [w.source for w in heard] == ["scan"] and localizer.warnings == []
+
+
+def test_asking_for_more_beams_than_the_scan_has_warns_once_and_scores_each_beam_once(room):
+    # Issue #13 S3: 2000 beams of a 1081-beam scan counted most beams twice.
+    localizer = still_localizer(room, num_beams_per_particle=2000)
+    scan = true_scan(room, [0.0, 0.0, 0.0])
+    for stamp_ms in (25, 50, 75):
+        assert localizer.on_scan(stamp_ms * MS, scan, ANGLES) is not None
+    (warning,) = localizer.warnings
+    assert warning.message == (
+        "num_beams_per_particle = 2000, but the scan has only 1081 beams in scan_field_of_view: "
+        "scoring each of those 1081 once"
+    )

@@ -104,6 +104,12 @@ def test_select_beams_spreads_evenly_over_the_field_of_view(room_model):
     assert narrow[0] == 0 and narrow[-1] == 200
 
 
+def test_select_beams_scores_each_beam_once_when_asked_for_more_than_the_scan_has():
+    model = SensorModel(box_room(6.0), num_beams_per_particle=300, range_method="exact")
+    beams = model.select_beams(np.radians(np.linspace(-180.0, 180.0, 145)))  # 2.5 degree steps
+    np.testing.assert_array_equal(beams, np.arange(18, 127))  # -135 to 135 degrees: the 4.71 rad field of view
+
+
 @pytest.mark.parametrize("method", ["exact", "lookup"])
 def test_the_labs_case_scores_bit_for_bit_as_the_lab_did(method, tmp_path, monkeypatch):
     """10 m on a 0.05 m map at scale 1: the lab's pixel (resolution * lidar_scale_to_map_scale), cast and scored."""

@@ -71,14 +71,21 @@ def repeated_scan_stamp(harness, pf, car):
 
 
 def scan_stamp_going_back(harness, pf, car):
-    before = len(harness.poses)
-    harness.publish_scan(car.scan(0.0), T0 - 5.0, car)
-    assert harness.spin_until(lambda: len(harness.poses) > before), "a scan stamped backwards is still used"
-    return "went back"
+    harness.publish_scan(car.scan(0.0), T0 - 5.0, car)  # while the odometry clock stays: dropped
+    return "before the previous one, while the odometry clock did not go back"
 
 
 def scan_stamp_jumping(harness, pf, car):
     harness.publish_scan(car.scan(0.0), T0 + 30.0, car)
+    return "its clock disagrees with both"
+
+
+def scan_and_odometry_pausing(harness, pf, car):
+    before = len(harness.poses)
+    harness.publish_odometry(T0 + 30.0, car.twist)
+    assert harness.spin_until(lambda: pf.localizer.odometry_clock_s == T0 + 30.0)
+    harness.publish_scan(car.scan(0.0), T0 + 30.0, car)
+    assert harness.spin_until(lambda: len(harness.poses) > before), "a scan after a pause of both is still used"
     return "since the previous scan"
 
 
@@ -122,6 +129,8 @@ def nan_covariance_on_initialpose(harness, pf, car):
 
 def zero_stamp(harness, pf, car):
     before = len(harness.poses)
+    harness.publish_odometry(0.0, car.twist)
+    assert harness.spin_until(lambda: pf.localizer.odometry_clock_s > T0 + 60.0)  # the node's clock: now
     harness.publish_scan(car.scan(0.0), 0.0, car)
     assert harness.spin_until(lambda: len(harness.poses) > before)
     assert harness.poses[-1].header.stamp.sec > 0  # the node's clock stood in for the missing stamp
@@ -144,6 +153,7 @@ CASES = [
     repeated_scan_stamp,
     scan_stamp_going_back,
     scan_stamp_jumping,
+    scan_and_odometry_pausing,
     odometry_stamp_going_back,
     odometry_stamp_jumping,
     nan_twist,
@@ -166,6 +176,7 @@ def test_a_bad_message_is_warned_about_and_the_node_keeps_working(harness, car, 
     after = T0 + 60.0  # later than every stamp a case sends
     harness.publish_odometry(after - 0.02, car.twist)
     harness.publish_odometry(after, car.twist)
+    assert harness.spin_until(lambda: pf.localizer.odometry_clock_s == after)
     pose = harness.scan_and_wait(car.scan(0.0), after, car)
     assert np.hypot(pose.pose.pose.position.x - START[0], pose.pose.pose.position.y - START[1]) < 0.5
     assert all(all_finite(msg) for msg in harness.poses)

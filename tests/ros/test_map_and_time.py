@@ -71,6 +71,8 @@ def test_use_sim_time_follows_clock_and_outputs_carry_the_scan_stamps(harness, g
     harness.publish_odometry(T0, car.twist)
     pose = harness.scan_and_wait(car.scan(0.0), T0, car)
     assert stamp_to_seconds(pose.header.stamp) == T0  # the message's stamp, not the clock's
-    # A source that stamps nothing (0) gets the node's clock: sim time here.
+    # Sources that stamp nothing (0) get the node's clock: sim time here.
+    harness.publish_odometry(0.0, car.twist)
+    assert harness.spin_until(lambda: pf.localizer.odometry_clock_s == 5000.0)
     pose = harness.scan_and_wait(car.scan(0.0), 0.0, car)
     assert stamp_to_seconds(pose.header.stamp) == 5000.0
