@@ -9,12 +9,14 @@
     racelab bench
 
 Exit status: 0 on success, 1 when a run or some runs of a sweep or the suite failed, 2 for bad input (a scenario
-or sweep file that does not read, a missing map or results folder), 130 on Ctrl-C, 141 when the output pipe closes.
+or sweep file that does not read, a missing map or results folder, an output folder that is a file or cannot be
+written: refused before any work), 130 on Ctrl-C, 141 when the output pipe closes.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import sys
@@ -22,7 +24,15 @@ import time
 from pathlib import Path
 
 from experiments.bags import BagError
-from experiments.results import DEFAULT_RESULTS_DIR, PROJECT_ROOT, git_state, is_run_dir, new_run_dir, write_run
+from experiments.results import (
+    DEFAULT_RESULTS_DIR,
+    PROJECT_ROOT,
+    RunWriteError,
+    git_state,
+    is_run_dir,
+    new_run_dir,
+    write_run,
+)
 from experiments.tables import ScenarioError
 from localization.map import MapFileError, MapNotFoundError
 
@@ -36,6 +46,38 @@ class UsageError(Exception):
 def _say(args, message):
     if not args.quiet:
         print(message, file=sys.stderr, flush=True)
+
+
+def check_output_folder(option, path, new=False):
+    """Refuse an output folder before any work starts: a file, or a folder that cannot be made or written into.
+
+    Parameters
+    ----------
+    option : str
+        The option that named ``path`` (``--out``), for the message.
+    path : path
+        The folder to write into; it and its missing parents are created later, by the writer.
+    new : bool
+        Whether the folder must not exist yet (a rosbag2 bag).
+
+    Raises
+    ------
+    UsageError
+        Naming ``option``, ``path`` and what was expected.
+    """
+    path = Path(path)
+    nearest = path.absolute()
+    while not os.path.exists(nearest):
+        nearest = nearest.parent
+    exists = nearest == path.absolute()
+    it = "it" if exists else str(nearest)
+    expected = "a new folder" if new else "a folder to write into"
+    if new and exists:
+        raise UsageError(f"{option} {path}: expected {expected}, but it already exists")
+    if not nearest.is_dir():
+        raise UsageError(f"{option} {path}: expected {expected}, but {it} is a file")
+    if not os.access(nearest, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {path}: expected {expected}, but {it} is not writable")
 
 
 def _progress_bar(args, total, description, unit):
@@ -57,6 +99,10 @@ def command_run(args):
 
     started = time.perf_counter()
     scenario = load_scenario(args.scenario, map_override=args.map)
+    if args.out:
+        check_output_folder("--out", args.out)
+    else:
+        check_output_folder("--results", Path(args.results) / scenario.name)
     seed = scenario.seed if args.seed is None else args.seed
     with _progress_bar(args, scenario.duration, f"{scenario.name} seed {seed}", "sim s") as bar:
         record = run_episode(scenario, seed, progress=lambda t: bar.update(t - bar.n))
@@ -101,6 +147,7 @@ def command_sweep(args):
 
     sweep = load_sweep(args.sweep)
     out = Path(args.out) if args.out else Path(args.results) / "sweeps" / sweep.name
+    check_output_folder("--out" if args.out else "--results", out)
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
     _say(args, f"sweep {sweep.name}: {len(sweep.runs)} runs on {where}, into {out}")
     bar = _progress_bar(args, len(sweep.runs), sweep.name, "runs")
@@ -151,6 +198,7 @@ def command_suite(args):
         if not logs:
             _say(args, f"no robot logs in {DEFAULT_REAL_DATA}: the suite runs the scenarios only")
     out = Path(args.out) if args.out else Path(args.results) / "suite"
+    check_output_folder("--out" if args.out else "--results", out)
     cases = plan_suite(scenarios, logs, seeds, out, say=lambda line: _say(args, line))
     total = sum(len(case.runs) for case in cases)
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
@@ -198,22 +246,23 @@ def _seeds(text):
 
 
 def command_figures(args):
-    from experiments.figures import draw_run_figures, draw_suite_figures, draw_sweep_figures
+    from experiments.figures import FIGURES_DIR, draw_run_figures, draw_suite_figures, draw_sweep_figures
     from experiments.suite import SUITE_FILE
 
     folder = Path(args.results_dir)
     if is_run_dir(folder):
-        paths = draw_run_figures(folder, animation=not args.no_animation)
+        draw = functools.partial(draw_run_figures, animation=not args.no_animation)
     elif (folder / "summary.csv").is_file():
-        paths = draw_sweep_figures(folder)
+        draw = draw_sweep_figures
     elif (folder / SUITE_FILE).is_file():
-        paths = draw_suite_figures(folder)
+        draw = draw_suite_figures
     else:
         raise UsageError(
             f"{folder}: neither a finished run (metrics.json, timeseries.csv), a sweep (summary.csv) "
             f"nor a suite ({SUITE_FILE})"
         )
-    for path in paths:
+    check_output_folder("results_dir", folder / FIGURES_DIR)
+    for path in draw(folder):
         print(path)
     return EXIT_OK
 
@@ -223,6 +272,7 @@ def command_record(args):
     from experiments.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, map_override=args.map)
+    check_output_folder("--bag", args.bag, new=True)
     seed = scenario.seed if args.seed is None else args.seed
     with _progress_bar(args, scenario.duration, f"{scenario.name} seed {seed}", "sim s") as bar:
         record = record_bag(scenario, args.bag, seed, progress=lambda t: bar.update(t - bar.n))
@@ -272,6 +322,10 @@ def command_replay(args):
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     source = ReplaySource.of(args.bag, map_path, config, args.seed, options)
+    if args.out:
+        check_output_folder("--out", args.out)
+    else:
+        check_output_folder("--results", Path(args.results) / source.name)
     record = replay_bag(args.bag, load_map(map_path), config, seed=args.seed, options=options, source=source)
     out = Path(args.out) if args.out else new_run_dir(args.results, source.name, git_state())
     write_run(record, record.metrics(), out)
@@ -349,6 +403,7 @@ def command_benchmark(args):
     from experiments.real_benchmark import format_table, run_real_benchmark
 
     out = Path(args.out) if args.out else Path(args.results) / "benchmark_real"
+    check_output_folder("--out" if args.out else "--results", out)
     try:
         rows = run_real_benchmark(args.folder, out, seed=args.seed, say=lambda line: _say(args, line))
     except FileNotFoundError as exc:
@@ -370,6 +425,7 @@ def command_import_carmen(args):
         if not (math.isfinite(args.clear_no_return) and args.clear_no_return >= 0):
             raise UsageError(f"--clear-no-return: expected 0 or more metres, got {args.clear_no_return}")
         options["clear_no_return_m"] = args.clear_no_return
+    check_output_folder("--out", args.out)
     started = time.perf_counter()
     bars = {}
     labels = {"read": (f"reading {Path(args.log).name}", "kB"), "write": (f"writing {Path(args.out) / 'bag'}", "msgs")}
@@ -558,6 +614,9 @@ def main(argv=None):
     ) as exc:
         print(f"racelab: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except RunWriteError as exc:  # the run finished but some of its files could not be written
+        print(f"racelab: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("racelab: interrupted; finished runs are kept", file=sys.stderr)
         return EXIT_INTERRUPTED

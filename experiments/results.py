@@ -9,17 +9,21 @@ A run directory holds
 - ``particles.npz``: particle snapshots (``times`` ``(K,)`` s, ``particles`` ``(K, M, 3)``);
 - ``metrics.json``: :func:`experiments.metrics.episode_metrics`, written last: a directory with it is complete.
 
-Every file is written to a temporary name and renamed into place, so a crash never leaves half a file.
+Every file is written to a temporary name, synced to disk and renamed into place, so a crash never leaves half a
+file, and gets the mode ``open()`` would give it (0o666 less the umask). A run whose other files could not all be
+written gets no ``metrics.json``, and a ``metrics.json`` that does not read (empty, not JSON) does not count.
 """
 
 from __future__ import annotations
 
 import datetime
+import errno
 import importlib.metadata
 import json
 import math
 import os
 import platform
+import secrets
 import subprocess
 import sys
 import tempfile
@@ -39,18 +43,55 @@ VERSIONED_PACKAGES = ("racelab", "numpy", "scipy", "numba", "pymunk", "gymnasium
 
 
 def write_atomically(path, data):
-    """Write ``data`` (str or bytes) to ``path`` through a temporary file in the same folder and a rename."""
+    """Write ``data`` (str or bytes) to ``path`` through a temporary file in the same folder and a rename.
+
+    The file is synced to disk before the rename and the folder after it, so that after a crash ``path`` holds
+    either its old or its new contents, never an empty file. Its mode is 0o666 less the umask, as with ``open()``.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = "w" if isinstance(data, str) else "wb"
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    descriptor, temporary = _new_temporary_file(path)
     try:
         with os.fdopen(descriptor, mode) as stream:
             stream.write(data)
+            stream.flush()
+            os.fsync(stream.fileno())
         os.replace(temporary, path)
     except BaseException:
-        Path(temporary).unlink(missing_ok=True)
+        temporary.unlink(missing_ok=True)
         raise
+    fsync_folder(path.parent)
+
+
+def _new_temporary_file(path):
+    """``(descriptor, path)`` of a new hidden file next to ``path``.
+
+    Created by ``os.open`` with mode 0o666 so that the system applies the umask (and a folder's default ACL), as
+    ``open()`` does; ``tempfile.mkstemp`` would give 0o600 whatever the umask.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    while True:
+        temporary = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            return os.open(temporary, flags, 0o666), temporary
+        except FileExistsError:
+            continue
+
+
+def fsync_folder(folder):
+    """Sync ``folder``'s entries (a rename into it) to disk; nothing where folders cannot be opened or synced."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return  # Windows cannot open a folder
+    try:
+        os.fsync(descriptor)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.ENOTSUP):  # file systems that cannot sync a folder
+            raise
+    finally:
+        os.close(descriptor)
 
 
 def json_ready(value):
@@ -116,9 +157,24 @@ def utc_stamp(iso=False):
 
 
 def new_run_dir(results_dir, scenario_name, git=None):
-    """``results_dir/<scenario>/<UTC stamp>_<git sha>/`` (not created)."""
+    """Create and return a new folder ``results_dir/<scenario>/<UTC stamp>_<git sha>/``.
+
+    Each call gets a folder of its own, also when runs finish in the same second, in threads or processes: the
+    folder is made with ``os.mkdir``, which fails if it exists, and a taken name gets the next free suffix
+    ``_2``, ``_3``, ... (``20261213T214501Z_abc1234_2``).
+    """
     sha = (git or git_state())["sha"]
-    return Path(results_dir) / scenario_name / f"{utc_stamp()}_{sha}"
+    parent = Path(results_dir) / scenario_name
+    parent.mkdir(parents=True, exist_ok=True)
+    name = f"{utc_stamp()}_{sha}"
+    candidate, number = parent / name, 1
+    while True:
+        try:
+            os.mkdir(candidate)
+            return candidate
+        except FileExistsError:
+            number += 1
+            candidate = parent / f"{name}_{number}"
 
 
 def timeseries_csv(timeseries):
@@ -129,20 +185,69 @@ def timeseries_csv(timeseries):
     return "\n".join(lines) + "\n"
 
 
-def write_run(record, metrics, out_dir, command=None):
-    """Write a run's files into ``out_dir`` (created if needed), ``metrics.json`` last; returns the folder."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_atomically(out_dir / "scenario.resolved.toml", record.scenario.resolved_toml())
-    write_atomically(out_dir / "manifest.json", dumps_json(manifest(record, command)))
-    write_atomically(out_dir / "timeseries.csv", timeseries_csv(record.timeseries))
-    events = {"disturbances": record.disturbances, "collisions": record.collisions, "warnings": record.warnings}
-    write_atomically(out_dir / "events.json", dumps_json(events))
+class RunWriteError(OSError):
+    """Files of a finished run that could not be written; the run then has no ``metrics.json``.
+
+    ``failures`` maps each file's name to the exception that stopped it.
+    """
+
+    def __init__(self, message, failures=None):
+        super().__init__(message)
+        self.failures = dict(failures or {})
+
+
+def particles_npz(record):
+    """The particle snapshots of ``record`` as the bytes of ``particles.npz``."""
     with tempfile.TemporaryFile() as buffer:
         np.savez_compressed(buffer, times=record.particle_times, particles=record.particles)
         buffer.seek(0)
-        write_atomically(out_dir / "particles.npz", buffer.read())
-    write_atomically(out_dir / METRICS_FILE, dumps_json(metrics))
+        return buffer.read()
+
+
+def write_run(record, metrics, out_dir, command=None):
+    """Write a run's files into ``out_dir`` (created if needed), ``metrics.json`` last; returns the folder.
+
+    A file that cannot be written does not stop the others: every file that can be written is, then
+    :class:`RunWriteError` names those that could not and why. ``metrics.json`` is written only when all the
+    others were, so an incomplete folder never counts as a finished run (an older run's ``metrics.json`` in
+    ``out_dir`` is removed first).
+
+    Raises
+    ------
+    RunWriteError
+        If ``out_dir`` cannot be made or some files could not be written.
+    """
+    out_dir = Path(out_dir)
+    events = {"disturbances": record.disturbances, "collisions": record.collisions, "warnings": record.warnings}
+    contents = {
+        "scenario.resolved.toml": record.scenario.resolved_toml,
+        "manifest.json": lambda: dumps_json(manifest(record, command)),
+        "timeseries.csv": lambda: timeseries_csv(record.timeseries),
+        "events.json": lambda: dumps_json(events),
+        "particles.npz": lambda: particles_npz(record),
+        METRICS_FILE: lambda: dumps_json(metrics),
+    }
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / METRICS_FILE).unlink(missing_ok=True)
+    except OSError as exc:
+        message = f"{out_dir}: none of the run's files could be written: cannot use the folder ({exc})"
+        raise RunWriteError(message, dict.fromkeys(contents, exc)) from exc
+    failures = {}
+    for name, content in contents.items():
+        if name == METRICS_FILE and failures:
+            break
+        try:
+            write_atomically(out_dir / name, content())
+        except Exception as exc:  # whatever stops one file must not cost the others
+            failures[name] = exc
+    if failures:
+        reasons = "; ".join(f"{name} ({type(exc).__name__}: {exc})" for name, exc in failures.items())
+        raise RunWriteError(
+            f"{out_dir}: the run finished but {len(failures)} of its files could not be written: {reasons}. "
+            f"The folder has no {METRICS_FILE}, so it does not count as a finished run.",
+            failures,
+        ) from next(iter(failures.values()))
     return out_dir
 
 
@@ -161,8 +266,21 @@ class RunResult:
     """The run's ``scenario.resolved.toml`` as a table (empty if the file is missing)."""
 
 
+def read_metrics(run_dir):
+    """The ``metrics.json`` of a run folder as a dict; None if it is missing or does not read (empty, not JSON).
+
+    A folder counts as a finished run only when this is not None.
+    """
+    try:
+        metrics = json.loads((Path(run_dir) / METRICS_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return metrics if isinstance(metrics, dict) else None
+
+
 def is_run_dir(path):
-    return (Path(path) / METRICS_FILE).is_file() and (Path(path) / "timeseries.csv").is_file()
+    """Whether ``path`` holds a finished run: a ``metrics.json`` that reads and a ``timeseries.csv``."""
+    return (Path(path) / "timeseries.csv").is_file() and read_metrics(path) is not None
 
 
 def load_run(path):
@@ -174,6 +292,9 @@ def load_run(path):
     table = np.loadtxt(path / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
     header = (path / "timeseries.csv").read_text().split("\n", 1)[0].split(",")
     timeseries = {name: table[:, i] for i, name in enumerate(header)}
+    metrics = read_metrics(path)
+    if metrics is None:
+        raise FileNotFoundError(f"{path}: not a finished run: {METRICS_FILE} does not read (empty or not JSON)")
     particles_file = path / "particles.npz"
     if particles_file.is_file():
         with np.load(particles_file) as data:
@@ -183,7 +304,7 @@ def load_run(path):
     return RunResult(
         path=path,
         timeseries=timeseries,
-        metrics=json.loads((path / METRICS_FILE).read_text()),
+        metrics=metrics,
         events=json.loads((path / "events.json").read_text()),
         particle_times=times,
         particles=particles,
