@@ -19,8 +19,8 @@ kind                      what happens
 ``wheel_slip``            odometry speed reads ``speed_scale`` too high (0.3: 30 % fast), as spinning wheels do
 ``odometry_bias``         odometry speed scale error ``speed_scale`` and steering offset ``steering_offset_deg``
 ``lidar_dropout``         every beam returns nothing
-``occlusion``             beams between ``from_deg`` and ``to_deg`` (laser frame) read ``range_m`` (something on
-                          the sensor)
+``occlusion``             beams between ``from_deg`` and ``to_deg`` (laser frame, -180 to 180, no wrap) read
+                          ``range_m`` (something on the sensor)
 ``obstacle``              an unmapped box (``length_m``, ``width_m``) or circle (``radius_m``) appears at
                           ``pose`` ``{x, y, theta_deg}``, moving at ``velocity_mps`` ``[vx, vy]``; removed after
                           ``duration_s`` (default: stays)
@@ -60,6 +60,11 @@ from racesim.world import DarkSurface, FrictionPatch, Obstacle, Rectangle
 DARK_RANGE_FRACTION = 0.33
 """A dark surface's default ``max_range_m`` as a share of the lidar's ``range_max`` (ForzaETH measured the range on
 black surfaces falling to 33 % of nominal)."""
+
+OCCLUSION_LIMIT_DEG = 180.0
+"""An occlusion's ``from_deg`` and ``to_deg`` lie within +-this: a beam's angle in the laser frame lies in
+``[-field_of_view / 2, field_of_view / 2]`` and a field of view is at most 360 deg. The sector is the beams whose
+angle lies from ``from_deg`` up to ``to_deg``, without wrapping, so a wider angle never covers more."""
 
 CROWD_LOOKAHEAD_S = 0.1
 """A person of a crowd turns when where it walks to this far ahead is blocked, s."""
@@ -450,9 +455,7 @@ def disturbance_from_table(reader, index, lidar_range_max=LidarConfig.range_max)
     elif kind == "lidar_dropout":
         item = LidarDropout(kind, start, duration(0.5))
     elif kind == "occlusion":
-        sector = (math.radians(reader.number("from_deg")), math.radians(reader.number("to_deg")))
-        if not sector[0] < sector[1]:
-            reader.fail("to_deg", "an angle above from_deg", math.degrees(sector[1]))
+        sector = _sector(reader)
         item = Occlusion(kind, start, duration(1.0), sector=sector, range=reader.number("range_m", 0.25, positive=True))
     elif kind == "obstacle":
         item = _obstacle(reader, start, index, lasting())
@@ -484,6 +487,20 @@ def disturbance_from_table(reader, index, lidar_range_max=LidarConfig.range_max)
         item = Reinitialize(kind, start, 0.0, pose=reader.pose("pose", None), std=std)
     reader.finish()
     return item
+
+
+def _sector(reader):
+    """An occlusion's ``(from, to)``, rad: each of ``from_deg`` < ``to_deg`` within +-:data:`OCCLUSION_LIMIT_DEG`."""
+    sector = []
+    for key in ("from_deg", "to_deg"):
+        angle = reader.number(key)
+        if abs(angle) > OCCLUSION_LIMIT_DEG:
+            expected = f"a laser-frame angle from -{OCCLUSION_LIMIT_DEG:g} to {OCCLUSION_LIMIT_DEG:g} degrees"
+            reader.fail(key, f"{expected} (the sector runs from from_deg up to to_deg; angles do not wrap)", angle)
+        sector.append(angle)
+    if not sector[0] < sector[1]:
+        reader.fail("to_deg", "an angle above from_deg", sector[1])
+    return math.radians(sector[0]), math.radians(sector[1])
 
 
 def _obstacle(reader, start, index, duration):

@@ -39,7 +39,7 @@ wrong type is an error naming the file, the key and what was expected.
     # ... the driver's own keys
 
     [recording]
-    particle_snapshot_hz = 5.0       # particle clouds saved for the trajectory figure and the animation
+    particle_snapshot_hz = 5.0       # particle clouds saved for the trajectory figure and the animation (> 0)
     particle_snapshot_count = 200    # at most this many particles per snapshot
 
     [[disturbances]]                 # any number, see experiments.disturbances
@@ -65,36 +65,69 @@ wrong type is an error naming the file, the key and what was expected.
 grid values applied); :attr:`Scenario.table` is the resolved table (every default filled in), written next to each
 run as ``scenario.resolved.toml``. The top-level ``map`` is the filter's; the simulator's walls and lidar use
 ``world.map`` with its edits (:attr:`Scenario.world`), so that the world can differ from what the filter knows.
+
+Reading a scenario also loads its maps (as the run will: :func:`experiments.drive.load_world_map`, cached) and
+refuses, before anything is simulated, what would fail or mean nothing later. In the world: a start pose or a
+kidnap's ``to`` that puts the car's body in a wall or off the map, an obstacle whose centre is not in a free cell
+or that appears on the car at the start. In the filter's map: an initial estimate or a ``reinitialize`` pose that is
+not in a free cell (what the filter is told is a place the car could be), a waypoint in a wall (the route is drawn
+on the filter's map; a world edit across it is an experiment). Also refused: more beams per particle than the lidar
+has in the field of view the filter scores, a lidar of more than :data:`LIDAR_BEAM_LIMIT` beams, and particle
+snapshots that would outgrow :data:`PARTICLE_SNAPSHOT_LIMIT_MB`. A waypoint segment that crosses a wall is a
+:class:`ScenarioWarning`: the car will drive into it, which a collision experiment may want.
 """
 
 from __future__ import annotations
 
 import copy
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import tomli_w
 
-from experiments.disturbances import disturbance_from_table, rectangle_from_table
-from experiments.drivers import DRIVERS
+from experiments.disturbances import (
+    Kidnap,
+    ObstacleAppears,
+    Reinitialize,
+    disturbance_from_table,
+    rectangle_from_table,
+)
+from experiments.drive import load_world_map
+from experiments.drivers import DRIVERS, PurePursuitSettings
 from experiments.tables import (
     REQUIRED,
     ScenarioError,
+    ScenarioWarning,
     TableReader,
     dataclass_from_table,
     read_toml,
     values_from_table,
 )
 from localization.config import PRESETS, FilterConfig
+from localization.map import MapFileError, OccupancyGrid
 from localization.map_search import MapNotFoundError, find_map
 from racesim.car import CAR_PRESETS
 from racesim.lidar import LidarConfig
 from racesim.simulator import SimConfig
 from racesim.vesc import VescConfig
+from racesim.world import Rectangle, box_polygon, footprint_is_free
 from racesim.world_edits import REGION_EDIT_KINDS, RegionEdit, WallShift
 
 STEER_ON = ("truth", "estimate")
+
+PARTICLE_SNAPSHOT_LIMIT_MB = 1000.0
+"""The most memory a run's particle snapshots may take, MB: a run holds them all until it ends, so a
+``[recording]`` whose snapshots would take more is refused when the scenario is read, not met at the run's end."""
+
+SNAPSHOT_BYTES_PER_PARTICLE = 3 * 4
+"""A snapshot keeps each particle as three float32."""
+
+LIDAR_BEAM_LIMIT = 100_000
+"""The most beams a scenario's simulated lidar may have: about 90 times the 1081 of the UST-10LX and the UST-30LX,
+already 4 million rays a second to cast at 40 Hz; more is a slip of the keyboard, not a lidar."""
 
 
 @dataclass(frozen=True)
@@ -257,6 +290,24 @@ def _world_edit(reader):
     return edit
 
 
+def _recording(reader, duration, lidar):
+    """The ``[recording]`` section; refused if the snapshots of a ``duration`` s run would outgrow
+    :data:`PARTICLE_SNAPSHOT_LIMIT_MB` (a snapshot is taken at most once per scan)."""
+    rate = reader.number("particle_snapshot_hz", Recording.particle_snapshot_hz, positive=True)
+    count = reader.integer("particle_snapshot_count", Recording.particle_snapshot_count, minimum=1)
+    reader.finish()
+    snapshots = math.floor(duration * min(rate, lidar.rate_hz)) + 1
+    size = snapshots * count * SNAPSHOT_BYTES_PER_PARTICLE  # an int: a count of any size cannot overflow it
+    if size > PARTICLE_SNAPSHOT_LIMIT_MB * 1e6:
+        reader.fail(
+            "particle_snapshot_count",
+            f"snapshots within {PARTICLE_SNAPSHOT_LIMIT_MB:g} MB, not {snapshots} snapshots of {count} particles "
+            f"({size // 10**6} MB at particle_snapshot_hz = {rate:g} over duration_s = {duration:g})",
+            count,
+        )
+    return Recording(rate, count)
+
+
 def _initial_estimate(reader):
     mode = reader.string("mode", "pose", choices=("pose", "global"))
     offset = reader.pose("offset", (0.0, 0.0, 0.0))
@@ -274,6 +325,10 @@ def _sim_config(top):
     preset = car_section.string("preset", "rss", choices=tuple(CAR_PRESETS))
     car = dataclass_from_table(CAR_PRESETS[preset], car_section)
     lidar = dataclass_from_table(LidarConfig(), top.section("lidar"))
+    if lidar.num_beams > LIDAR_BEAM_LIMIT:
+        raise ScenarioError(
+            f"{top.source}: lidar.num_beams: expected at most {LIDAR_BEAM_LIMIT} beams, got {lidar.num_beams}"
+        )
     vesc = dataclass_from_table(VescConfig(), top.section("vesc"))
     try:
         return SimConfig(physics_hz=physics_hz, car=car, lidar=lidar, vesc=vesc)
@@ -328,23 +383,30 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
     sim = _sim_config(top)
     filter_config = _filter_config(top.section("filter"), sim)
     driver = _driver(top.section("driver"), base_dir, sim.car)
-    recording_section = top.section("recording")
-    recording = Recording(
-        recording_section.number("particle_snapshot_hz", Recording.particle_snapshot_hz, minimum=0.0),
-        recording_section.integer("particle_snapshot_count", Recording.particle_snapshot_count, minimum=1),
-    )
-    recording_section.finish()
+    recording = _recording(top.section("recording"), duration, sim.lidar)
     disturbances = [
         disturbance_from_table(d, i, lidar_range_max=sim.lidar.range_max)
         for i, d in enumerate(top.tables("disturbances"))
     ]
     world = _world(top.section("world"), base_dir, map_path)
     top.finish()
-    for item in disturbances:
+    for i, item in enumerate(disturbances):
         if item.start > duration:
             raise ScenarioError(
-                f"{source}: disturbances: a {item.kind} at {item.start} s starts after the run ends ({duration} s)"
+                f"{source}: disturbances[{i}].at_s: a {item.kind} at {item.start} s starts after the run ends "
+                f"(duration_s = {duration})"
             )
+    _check_beams(source, filter_config, sim.lidar)
+    known = _Map(_map_grid(source, "map", map_path), f"the filter's map (map = {map_path})")
+    edited = ", with the world.edits" if world.edits else ""
+    real = _Map(_world_grid(source, world), f"the world's map (world.map = {world.map_path}{edited})")
+    _check_car_pose(source, "start", real, sim.car, start_pose)
+    if initial.mode == "pose":
+        guess = np.add(start_pose, initial.offset)
+        _check_guess(source, "initial_estimate.offset", known, guess, "the start pose plus the offset ")
+    _check_route(source, top.resolved["driver"], known, driver.settings)
+    for i, item in enumerate(disturbances):
+        _check_disturbance(source, f"disturbances[{i}]", known, real, sim.car, start_pose, item)
     return Scenario(
         name=name,
         description=description,
@@ -362,3 +424,160 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
         table=top.resolved,
         source=source,
     )
+
+
+def _map_grid(source, key, map_path):
+    """The grid of a scenario's map, as the run loads it; ScenarioError naming ``key`` for one that cannot be used."""
+    try:
+        return load_world_map(map_path)[0]
+    except MapFileError as exc:
+        raise ScenarioError(f"{source}: {key}: {exc}") from None
+
+
+def _world_grid(source, world):
+    """The world's grid with its edits applied, as the run builds it; an edit that fails is named by its key."""
+    grid = _map_grid(source, "world.map", world.map_path)
+    try:
+        return load_world_map(world.map_path, world.edits)[0]
+    except ValueError:
+        for i, edit in enumerate(world.edits):  # the error does not say which edit: apply them one by one
+            try:
+                grid = edit.apply(grid)
+            except ValueError as exc:
+                raise ScenarioError(f"{source}: world.edits[{i}]: {exc}") from None
+        raise
+
+
+def _pose_text(pose):
+    return f"x = {pose[0]:g} m, y = {pose[1]:g} m, theta_deg = {math.degrees(pose[2]):g}"
+
+
+@dataclass(frozen=True)
+class _Map:
+    """A grid a scenario's poses are checked in, and how a message names it."""
+
+    grid: OccupancyGrid
+    label: str
+
+    def where(self, points):
+        """Where points ``(N, 2)`` that are not all in free cells are: off the map, or else inside a wall."""
+        cells = self.grid.world_to_grid(np.atleast_2d(points))
+        inside = np.all((cells >= 0) & (cells < [self.grid.width, self.grid.height]), axis=-1)  # NaN: outside
+        return f"inside a wall of {self.label}" if inside.all() else f"off {self.label}"
+
+
+def _car_body(car, pose):
+    """The car's body at base_link pose ``pose`` (m, rad) as a Rectangle of the map frame."""
+    ahead = car.body_ahead_of_rear_axle
+    return Rectangle(
+        pose[0] + ahead * math.cos(pose[2]), pose[1] + ahead * math.sin(pose[2]), car.length, car.width, pose[2]
+    )
+
+
+def _check_car_pose(source, key, world, car, pose):
+    """ScenarioError unless the car's body at ``pose`` lies in free cells of the world, as the simulator checks it."""
+    if not footprint_is_free(world.grid, pose, box_polygon(car.length, car.width, car.body_ahead_of_rear_axle)):
+        raise ScenarioError(
+            f"{source}: {key}: expected a pose where the car's body (car.length {car.length} m x car.width "
+            f"{car.width} m) lies in free cells, got {_pose_text(pose)}, which puts it "
+            f"{world.where(_car_body(car, pose).corners())}"
+        )
+
+
+def _check_guess(source, key, known, pose, what=""):
+    """ScenarioError unless a pose the filter is told the car is at lies in a free cell of the filter's map."""
+    if not known.grid.is_free(pose[:2]):
+        raise ScenarioError(
+            f"{source}: {key}: expected a pose in a free cell (the filter is told the car is there), got "
+            f"{what}{_pose_text(pose)}, {known.where(pose[:2])}"
+        )
+
+
+def _check_route(source, driver_table, known, settings):
+    """A pure pursuit route on the filter's map: a waypoint in a wall is refused, a segment across one warned of."""
+    if not isinstance(settings, PurePursuitSettings):
+        return
+    key = "driver.path" if "path" in driver_table else "driver.waypoints"
+    grid = known.grid
+    points = np.array(settings.waypoints)
+    free = grid.is_free(points)
+    if not free.all():
+        k = int(np.argmin(free))
+        raise ScenarioError(
+            f"{source}: {key}: expected waypoints in free cells, got waypoint {k} "
+            f"({points[k, 0]:g}, {points[k, 1]:g}) {known.where(points[k])}"
+        )
+    ends = [*range(1, len(points)), *([0] if settings.loop else [])]
+    for a, b in enumerate(ends):
+        length = float(np.hypot(*(points[b] - points[a])))
+        along = np.linspace(0.0, 1.0, math.ceil(4 * length / grid.resolution) + 1)
+        samples = points[a] + along[:, None] * (points[b] - points[a])
+        blocked = ~grid.is_free(samples)
+        if blocked.any():
+            x, y = samples[np.argmax(blocked)]
+            warnings.warn(
+                ScenarioWarning(
+                    f"{source}: {key}: the segment from waypoint {a} ({points[a, 0]:g}, {points[a, 1]:g}) to waypoint "
+                    f"{b} ({points[b, 0]:g}, {points[b, 1]:g}) crosses a wall of {known.label} at "
+                    f"({x:.2f}, {y:.2f}): the car will drive into it"
+                ),
+                stacklevel=4,
+            )
+
+
+def _overlaps_car(body, obstacle):
+    """Whether an Obstacle at its pose overlaps the car's ``body`` (a Rectangle)."""
+    if obstacle.radius is not None:
+        return bool(body.distance(obstacle.pose[:2]) <= obstacle.radius)
+    return body.overlaps(Rectangle(*obstacle.pose[:2], *obstacle.size, obstacle.pose[2]))
+
+
+def _check_disturbance(source, key, known, real, car, start_pose, item):
+    """Where a disturbance puts the car, an obstacle or the filter's guess must make sense: see the module."""
+    if isinstance(item, Kidnap):
+        _check_car_pose(source, f"{key}.to", real, car, item.to)
+    elif isinstance(item, Reinitialize) and item.pose is not None:
+        _check_guess(source, f"{key}.pose", known, np.array(item.pose))
+    elif isinstance(item, ObstacleAppears):
+        obstacle = item.obstacle
+        pose = obstacle.pose
+        if not real.grid.is_free(pose[:2]):
+            raise ScenarioError(
+                f"{source}: {key}.pose: expected an obstacle centred in a free cell, got "
+                f"{_pose_text(pose)}, {real.where(pose[:2])}"
+            )
+        if item.start == 0.0 and _overlaps_car(_car_body(car, start_pose), obstacle):
+            if obstacle.radius is not None:
+                shape = f"radius_m = {obstacle.radius:g}"
+            else:
+                shape = f"length_m = {obstacle.size[0]:g}, width_m = {obstacle.size[1]:g}"
+            raise ScenarioError(
+                f"{source}: {key}.pose: expected an obstacle clear of the car's body (car.length x car.width), which "
+                f"stands at the start pose when the obstacle appears (at_s = 0), got {_pose_text(pose)} ({shape}), "
+                "on the car"
+            )
+
+
+def _beams_to_score(lidar, field_of_view):
+    """How many of the lidar's beams the filter can take when it spreads its beams over ``field_of_view`` (rad):
+    each of its angles takes the beam nearest to it, so those within half a step of the span the angles cover."""
+    step, first = lidar.angle_increment, lidar.angle_min
+    if step == 0.0:  # a field of view below float32's resolution: every beam has the same angle
+        return 1
+    low = max(-field_of_view / 2, first) - step / 2
+    high = min(field_of_view / 2, first + (lidar.num_beams - 1) * step) + step / 2
+    return min(lidar.num_beams - 1, math.floor((high - first) / step)) - max(0, math.ceil((low - first) / step)) + 1
+
+
+def _check_beams(source, config, lidar):
+    """Refuse more beams per particle than the lidar has where the filter takes them: some would count twice."""
+    sensor = config.sensor
+    available = _beams_to_score(lidar, sensor.scan_field_of_view)
+    if sensor.num_beams_per_particle > available:
+        scored = math.degrees(min(sensor.scan_field_of_view, lidar.field_of_view))
+        raise ScenarioError(
+            f"{source}: filter.num_beams_per_particle: expected at most {available}, the lidar's beams in the "
+            f"{scored:g} deg the filter scores (filter.scan_field_of_view and lidar.field_of_view; lidar.num_beams = "
+            f"{lidar.num_beams} over {math.degrees(lidar.field_of_view):g} deg); more would count some beams twice, "
+            f"got {sensor.num_beams_per_particle}"
+        )

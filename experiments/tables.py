@@ -1,7 +1,8 @@
 """Strict reading of TOML tables: every key is known, every value has the expected type, errors name both.
 
 Scenario and sweep files are read through :class:`TableReader`, which takes keys out of a table one by one with
-their expected kind and raises :class:`ScenarioError` naming the file, the dotted key and what was expected;
+their expected kind and raises :class:`ScenarioError` naming the file, the dotted key and what was expected (a
+:class:`ScenarioWarning` names them for what reads but is probably a mistake);
 :meth:`TableReader.finish` rejects the keys nobody asked for. :func:`dataclass_from_table` does the same for the
 sections that set the fields of a frozen dataclass (the car, lidar and VESC settings).
 
@@ -30,6 +31,10 @@ class ScenarioError(ValueError):
     """A scenario or sweep file that cannot be used; the message names the file, the key and what was expected."""
 
 
+class ScenarioWarning(UserWarning):
+    """A scenario that loads but probably does not do what its author meant; the message names the file and the key."""
+
+
 def read_toml(path):
     """Parse a TOML file into a dict, or raise ScenarioError naming the file and the syntax error."""
     path = Path(path)
@@ -38,6 +43,12 @@ def read_toml(path):
             return tomllib.load(stream)
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: expected a TOML file, but it is a folder") from None
+    except PermissionError:
+        raise ScenarioError(f"{path}: cannot be read (permission denied)") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
 
@@ -55,8 +66,13 @@ def flatten(table, prefix=""):
 
 
 def is_number(value):
-    """A finite int or float that is not a bool."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+    """A finite int or float that is not a bool (an int beyond the range of a float is not finite)."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 class TableReader:

@@ -7,13 +7,17 @@ An :class:`OccupancyGrid` holds boolean ``occupied`` and ``known`` arrays of sha
 
 :meth:`OccupancyGrid.from_yaml` loads a map_server YAML file; :func:`load_map` takes a path or a map name, found
 on the map search path (:mod:`localization.map_search`), and raises :class:`MapFileError` or
-:class:`~localization.map_search.MapNotFoundError`, both importable from here.
+:class:`~localization.map_search.MapNotFoundError`, both importable from here. An image of more than
+:data:`MAX_MAP_PIXELS` pixels is refused before it is decoded, unless ``max_pixels`` or the environment variable
+``RACELAB_MAX_MAP_PIXELS`` allows more.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+import os
+import warnings
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -29,8 +33,19 @@ from localization.map_search import DEFAULT_MAP, find_map
 from localization.map_search import MapNotFoundError as MapNotFoundError  # what load_map raises, importable here
 
 MAP_MODES = ("trinary", "scale", "raw")
+MAX_ORIGIN_M = 1e8
+"""Largest map origin coordinate, m (or rad for the yaw): UTM northings reach 1e7 m; beyond, a number is broken."""
+
 REQUIRED_YAML_KEYS = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 ROS_OCCUPIED, ROS_FREE, ROS_UNKNOWN = 100, 0, -1
+
+MAX_MAP_PIXELS = 25_000_000
+"""The most pixels a map image may have unless ``max_pixels`` or :data:`MAX_MAP_PIXELS_VARIABLE` allows more: 5000 x
+5000 cells, 250 m x 250 m at 5 cm. Loading takes about 45 bytes a pixel (the Stata basement's 1730 x 1300, 2.2
+million pixels: 100 MB), so about 1.1 GB at the limit, before any ray casting table."""
+
+MAX_MAP_PIXELS_VARIABLE = "RACELAB_MAX_MAP_PIXELS"
+"""The environment variable that replaces :data:`MAX_MAP_PIXELS` (a whole number of pixels)."""
 
 
 class MapFileError(ValueError):
@@ -83,8 +98,10 @@ class OccupancyGrid:
         if not (math.isfinite(resolution) and resolution > 0):
             raise ValueError(f"{name}: resolution must be a positive number of metres, got {resolution!r}")
         origin = np.asarray(origin, dtype=float)
-        if origin.shape != (3,) or not np.all(np.isfinite(origin)):
-            raise ValueError(f"{name}: origin must be three finite numbers (x, y, yaw), got {origin!r}")
+        if origin.shape != (3,) or not np.all(np.isfinite(origin)) or np.any(np.abs(origin) > MAX_ORIGIN_M):
+            raise ValueError(
+                f"{name}: origin must be three finite numbers (x, y, yaw) within +-{MAX_ORIGIN_M:g}, got {origin!r}"
+            )
         occupied.setflags(write=False)
         known.setflags(write=False)
         origin.setflags(write=False)
@@ -161,7 +178,7 @@ class OccupancyGrid:
             point gives non-finite coordinates.
         """
         xy = np.asarray(xy, dtype=float)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore"):
             return (xy - self.origin[:2]) @ self._rotation / self.resolution
 
     def grid_to_world(self, grid_xy: npt.ArrayLike) -> np.ndarray:
@@ -200,12 +217,11 @@ class OccupancyGrid:
     def is_free(self, xy: npt.ArrayLike) -> np.ndarray:
         """Whether world points lie in free cells (False outside the map or not finite); bool, shape () or (N,)."""
         grid_xy = self.world_to_grid(xy)
-        finite = np.all(np.isfinite(grid_xy), axis=-1)
-        cells = np.floor(np.where(finite[..., None], grid_xy, -1.0)).astype(np.int64)
-        inside = self.contains_cell(cells)
-        col = np.where(inside, cells[..., 0], 0)
-        row = np.where(inside, cells[..., 1], 0)
-        return inside & self.free[row, col]
+        gx, gy = grid_xy[..., 0], grid_xy[..., 1]
+        # Tested before the cast to cells: a point far off the map has no int64 cell (NaN compares False).
+        inside = (gx >= 0) & (gx < self.width) & (gy >= 0) & (gy < self.height)
+        cells = np.floor(np.where(inside[..., None], grid_xy, 0.0)).astype(np.int64)
+        return inside & self.free[cells[..., 1], cells[..., 0]]
 
     @cached_property
     def _free_cells(self) -> tuple[np.ndarray, np.ndarray]:
@@ -280,7 +296,9 @@ class OccupancyGrid:
         return cls(occupied, occupied | free, resolution, origin, unknown_is_occupied, name)
 
     @classmethod
-    def from_yaml(cls, path: str | Path, unknown_is_occupied: bool = True) -> OccupancyGrid:
+    def from_yaml(
+        cls, path: str | Path, unknown_is_occupied: bool = True, max_pixels: int | None = None
+    ) -> OccupancyGrid:
         """Load a ROS map_server map: a YAML file and the PGM or PNG image it names.
 
         Honours ``image`` (relative to the YAML), ``resolution``, ``origin`` (yaw included), ``negate``,
@@ -295,14 +313,17 @@ class OccupancyGrid:
             The YAML file.
         unknown_is_occupied : bool
             See :class:`OccupancyGrid`.
+        max_pixels : int, optional
+            The largest image to read, pixels; default ``$RACELAB_MAX_MAP_PIXELS``, else :data:`MAX_MAP_PIXELS`.
 
         Raises
         ------
         MapFileError
-            For a missing or unreadable file, a missing key or a value out of range; the message names the file
-            and the field.
+            For a missing or unreadable file, a missing key, a value out of range or an image over ``max_pixels``;
+            the message names the file and the field.
         """
         path = Path(path)
+        limit = _pixel_limit(path, max_pixels)
         meta = _read_yaml_mapping(path)
         missing = [key for key in REQUIRED_YAML_KEYS if key not in meta]
         if missing:
@@ -311,8 +332,14 @@ class OccupancyGrid:
         if not resolution > 0:
             raise MapFileError(path, "resolution", f"expected a positive number of metres per cell, got {resolution}")
         origin = meta["origin"]
-        if not (isinstance(origin, list) and len(origin) == 3 and all(_is_number(v) for v in origin)):
-            raise MapFileError(path, "origin", f"expected three numbers [x, y, yaw], got {origin!r}")
+        if not (
+            isinstance(origin, list)
+            and len(origin) == 3
+            and all(_is_number(v) and abs(v) <= MAX_ORIGIN_M for v in origin)
+        ):
+            raise MapFileError(
+                path, "origin", f"expected three numbers [x, y, yaw] within +-{MAX_ORIGIN_M:g}, got {origin!r}"
+            )
         occupied_thresh = _threshold(path, meta, "occupied_thresh")
         free_thresh = _threshold(path, meta, "free_thresh")
         if not free_thresh < occupied_thresh:
@@ -330,7 +357,7 @@ class OccupancyGrid:
         if not isinstance(meta["image"], str) or not meta["image"]:
             raise MapFileError(path, "image", f"expected an image file name, got {meta['image']!r}")
 
-        all_channels, colour, opaque = _read_gray_image(path, path.parent / meta["image"])
+        all_channels, colour, opaque = _read_gray_image(path, path.parent / meta["image"], limit)
         gray = colour if mode == "scale" else all_channels
         # map_server reads the image top row first; row 0 of the grid is the origin (bottom) row.
         occupied, known = _classify_pixels(gray[::-1], opaque[::-1], mode, bool(negate), occupied_thresh, free_thresh)
@@ -362,7 +389,12 @@ def _read_yaml_mapping(path: Path) -> dict[str, Any]:
 
 
 def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int beyond the range of a float
+        return False
 
 
 def _number(path: Path, meta: dict[str, Any], key: str) -> float:
@@ -379,29 +411,81 @@ def _threshold(path: Path, meta: dict[str, Any], key: str) -> float:
     return value
 
 
-def _read_gray_image(yaml_path: Path, image_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read an 8-bit image, top row first, as map_server sees it.
+def _pixel_limit(path: Path, max_pixels: int | None) -> int:
+    """``max_pixels``, else ``$RACELAB_MAX_MAP_PIXELS``, else :data:`MAX_MAP_PIXELS`; MapFileError if not a count."""
+    if max_pixels is not None:
+        where, value = "max_pixels", repr(max_pixels)
+        limit = max_pixels if isinstance(max_pixels, int) and not isinstance(max_pixels, bool) else 0
+    else:
+        text = os.environ.get(MAX_MAP_PIXELS_VARIABLE, "").strip()
+        if not text:
+            return MAX_MAP_PIXELS
+        where, value = MAX_MAP_PIXELS_VARIABLE, repr(text)
+        try:
+            limit = int(text)
+        except ValueError:
+            limit = 0
+    if limit < 1:
+        raise MapFileError(path, "image", f"expected {where} to be a positive whole number of pixels, got {value}")
+    return limit
+
+
+def _too_large(image_path: Path, size: str, limit: int) -> str:
+    return (
+        f"{image_path.name}: expected an image of at most {limit} pixels (loading takes about 45 bytes a pixel), got "
+        f"{size}; to load it, raise the limit with max_pixels= or the environment variable {MAX_MAP_PIXELS_VARIABLE}"
+    )
+
+
+def _open_image(yaml_path: Path, image_path: Path, limit: int) -> Image.Image:
+    """Open ``image_path`` without decoding it; MapFileError for one of more than ``limit`` pixels."""
+    try:
+        with warnings.catch_warnings():
+            # The limit below decides; PIL's DecompressionBombWarning (an error under -W error) would only repeat it.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            image = Image.open(image_path)
+    except Image.DecompressionBombError as exc:
+        # Beyond 2 * PIL.Image.MAX_IMAGE_PIXELS PIL refuses to open an image at all.
+        size = f"{exc} (PIL.Image.MAX_IMAGE_PIXELS must be raised too)"
+        raise MapFileError(yaml_path, "image", _too_large(image_path, size, limit)) from None
+    width, height = image.size
+    if width * height > limit:
+        image.close()
+        raise MapFileError(yaml_path, "image", _too_large(image_path, f"{width} x {height} pixels", limit))
+    return image
+
+
+def _decode(yaml_path: Path, image_path: Path, limit: int) -> tuple[np.ndarray, str]:
+    """The pixels ``(rows, cols)`` or ``(rows, cols, channels)`` float64 of an 8-bit image, top row first, and its
+    mode (a palette image as RGBA)."""
+    with _open_image(yaml_path, image_path, limit) as image:
+        image.load()
+        mode = image.mode
+        if mode == "P":
+            image = image.convert("RGBA")
+            mode = "RGBA"
+        if mode not in ("1", "L", "LA", "RGB", "RGBA"):
+            raise MapFileError(
+                yaml_path, "image", f"{image_path.name}: expected an 8-bit gray, RGB or RGBA image, got mode {mode}"
+            )
+        return np.asarray(image.convert("L") if mode == "1" else image, dtype=np.float64), mode
+
+
+def _read_gray_image(yaml_path: Path, image_path: Path, limit: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read an 8-bit image of at most ``limit`` pixels, top row first, as map_server sees it.
 
     Returns the mean of all channels (trinary and raw modes average alpha in, as map_server does), the mean of the
     colour channels (scale mode), both ``(rows, cols)`` float in [0, 255], and the opaque-pixel mask.
     """
     try:
-        with Image.open(image_path) as image:
-            image.load()
-            mode = image.mode
-            if mode == "P":
-                image = image.convert("RGBA")
-                mode = "RGBA"
-            if mode not in ("1", "L", "LA", "RGB", "RGBA"):
-                raise MapFileError(
-                    yaml_path,
-                    "image",
-                    f"{image_path.name}: expected an 8-bit gray, RGB or RGBA image, got mode {mode}",
-                )
-            pixels = np.asarray(image.convert("L") if mode == "1" else image, dtype=np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", UserWarning)  # PIL warns of corrupt data and reads on: refuse it instead
+            pixels, mode = _decode(yaml_path, image_path, limit)
+    except MapFileError:
+        raise
     except FileNotFoundError:
         raise MapFileError(yaml_path, "image", f"{image_path} not found") from None
-    except (UnidentifiedImageError, OSError) as exc:
+    except (UnidentifiedImageError, OSError, ValueError, EOFError, UserWarning) as exc:
         raise MapFileError(yaml_path, "image", f"{image_path} is not a readable PGM/PNG image ({exc})") from None
     if pixels.ndim == 2:
         return pixels, pixels, np.ones(pixels.shape, dtype=bool)
@@ -431,7 +515,9 @@ def _classify_pixels(
     return occupied, occupied | free
 
 
-def load_map(name_or_path: str | Path = DEFAULT_MAP, unknown_is_occupied: bool = True) -> OccupancyGrid:
+def load_map(
+    name_or_path: str | Path = DEFAULT_MAP, unknown_is_occupied: bool = True, max_pixels: int | None = None
+) -> OccupancyGrid:
     """Load a map by name or path; the project's own map by default.
 
     Parameters
@@ -441,6 +527,8 @@ def load_map(name_or_path: str | Path = DEFAULT_MAP, unknown_is_occupied: bool =
         :func:`~localization.map_search.find_map`).
     unknown_is_occupied : bool
         See :class:`OccupancyGrid`.
+    max_pixels : int, optional
+        See :meth:`OccupancyGrid.from_yaml`.
 
     Returns
     -------
@@ -453,4 +541,5 @@ def load_map(name_or_path: str | Path = DEFAULT_MAP, unknown_is_occupied: bool =
     MapFileError
         The YAML or its image cannot be used.
     """
-    return OccupancyGrid.from_yaml(find_map(name_or_path), unknown_is_occupied=unknown_is_occupied)
+    path = find_map(name_or_path)
+    return OccupancyGrid.from_yaml(path, unknown_is_occupied=unknown_is_occupied, max_pixels=max_pixels)

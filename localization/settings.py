@@ -17,6 +17,12 @@ from collections.abc import Sequence
 from dataclasses import Field, field
 from typing import Any
 
+PARTICLE_COUNT_LIMIT = 1_000_000
+"""The most particles a setting counted in particles (unit ``"particles"``: ``num_particles``, ``min_particles``,
+``max_particles``) may be set to, unless it declares a ``maximum`` of its own. A filter update takes about 1 kB per
+particle at 100 beams per particle (200,000 particles: 200 MB), so this is about 1 GB: 5000 times the lab's 200
+particles and 200 times the KLD ceiling's default, a tenth of what a slipped digit asks for."""
+
 
 def setting(
     default: Any,
@@ -41,8 +47,11 @@ def setting(
     choices : sequence of str, optional
         The allowed values of a string setting (take them from the registry that uses them).
     minimum, above, maximum : float, optional
-        Bounds: ``value >= minimum``, ``value > above``, ``value <= maximum`` (each number of a tuple).
+        Bounds: ``value >= minimum``, ``value > above``, ``value <= maximum`` (each number of a tuple). A count of
+        particles (``unit="particles"``) is at most :data:`PARTICLE_COUNT_LIMIT` unless ``maximum`` says otherwise.
     """
+    if unit == "particles" and maximum is None:
+        maximum = PARTICLE_COUNT_LIMIT
     metadata = {
         "description": description,
         "unit": unit,

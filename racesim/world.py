@@ -116,6 +116,21 @@ class Rectangle:
         """The corners ``(4, 2)`` in the map frame, m, counter-clockwise."""
         return self.to_map(box_polygon(self.length, self.width))
 
+    def distance(self, points):
+        """Distance from points ``(N, 2)`` or ``(2,)`` to the rectangle, m: 0 inside; ``(N,)`` or ``()``."""
+        outside = np.abs(self.to_local(points)) - [self.length / 2, self.width / 2]
+        return np.linalg.norm(np.maximum(outside, 0.0), axis=-1)
+
+    def overlaps(self, other):
+        """Whether this rectangle and ``other`` share a point, boundary included (the separating axis test)."""
+        corners = self.corners(), other.corners()
+        for theta in (self.theta, other.theta):
+            for axis in ((math.cos(theta), math.sin(theta)), (-math.sin(theta), math.cos(theta))):
+                mine, theirs = corners[0] @ axis, corners[1] @ axis
+                if mine.max() < theirs.min() or theirs.max() < mine.min():
+                    return False
+        return True
+
     def sample(self, count, rng, margin=0.0):
         """``count`` points ``(count, 2)`` uniform over the rectangle shrunk by ``margin`` (m), from ``rng``."""
         half = np.array([self.length / 2 - margin, self.width / 2 - margin])

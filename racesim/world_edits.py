@@ -43,8 +43,9 @@ def cells_in(grid, region):
     """
     mask = np.zeros((grid.height, grid.width), dtype=bool)
     corners = grid.world_to_grid(region.corners())
-    lo = np.clip(np.floor(corners.min(axis=0)).astype(int), 0, [grid.width, grid.height])
-    hi = np.clip(np.ceil(corners.max(axis=0)).astype(int), 0, [grid.width, grid.height])
+    # Clipped before the cast: a rectangle far off the map has no int cell.
+    lo = np.clip(np.floor(corners.min(axis=0)), 0, [grid.width, grid.height]).astype(int)
+    hi = np.clip(np.ceil(corners.max(axis=0)), 0, [grid.width, grid.height]).astype(int)
     cols, rows = np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]))
     centres = grid.cell_to_world(np.column_stack([cols.ravel(), rows.ravel()]))
     mask[rows.ravel(), cols.ravel()] = region.contains(centres)

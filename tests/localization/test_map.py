@@ -542,3 +542,10 @@ def test_digest_survives_a_trip_through_a_ros_message():
     assert travelled.digest == grid.digest
     moved = OccupancyGrid(occupied, np.ones_like(occupied), 0.0504, [25.9, 48.6, 3.14])
     assert moved.digest != grid.digest
+
+
+@pytest.mark.parametrize("origin", [[1.8e302, 0.0, 0.0], [0.0, -2e8, 0.0], [0.0, 0.0, 1e9]])
+def test_an_origin_beyond_any_real_map_is_refused(origin):
+    # A fuzzed /map message with origin 1.8e302 overflowed the map's digest.
+    with pytest.raises(ValueError, match=r"origin must be three finite numbers \(x, y, yaw\) within \+-1e\+08"):
+        OccupancyGrid(np.zeros((2, 2), bool), np.ones((2, 2), bool), 0.1, origin)
