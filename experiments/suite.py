@@ -10,7 +10,8 @@ Runs go through :func:`experiments.pool.run_tasks`, the sweeps' engine (local pr
 settings (its ``scenario.resolved.toml``) are still those the case resolves to now, so a killed suite resumes where
 it stopped and a scenario or a filter default that changed is run again. A run that raises is kept as
 ``failed.json`` with its traceback and retried next time; a scenario file that does not read or a log that does
-not import fails its runs the same way. The suite always goes on.
+not import fails its runs the same way. A run whose worker process dies (the out-of-memory killer) is run once more
+on a new worker, and recorded failed if it loses that one too. The suite always goes on.
 
 The outputs, rewritten from the run folders at the end (also after Ctrl-C):
 
@@ -34,7 +35,7 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from experiments.pool import DONE, FAILED, FAILED_FILE, PENDING, run_status, run_tasks
+from experiments.pool import DONE, FAILED, FAILED_FILE, PENDING, lost_workers, numba_threads, run_status, run_tasks
 from experiments.real_benchmark import LogReplay, find_logs, log_name, prepare_log
 from experiments.results import METRICS_FILE, PROJECT_ROOT, dumps_json, git_state, utc_stamp, write_atomically
 from experiments.scenario import scenario_from_table
@@ -292,12 +293,13 @@ def run_suite(cases, out_dir, workers=None, scheduler=None, progress=None, say=p
     if stale:
         listing = ", ".join(stale[:6]) + (f" and {len(stale) - 6} more" if len(stale) > 6 else "")
         say(f"{len(stale)} finished run(s) were made with other settings; running them again: {listing}")
+    threads = numba_threads(workers, scheduler)
     started = time.perf_counter()
     try:
         ordered = sorted(tasks, key=lambda task: -task.cost)  # the longest first, so that no worker idles at the end
         run_tasks(ordered, runs_dir, workers, scheduler, progress, command, finished=is_current)
     finally:
-        suite = write_suite(cases, out_dir, runs_wall_s=time.perf_counter() - started)
+        suite = write_suite(cases, out_dir, runs_wall_s=time.perf_counter() - started, numba_threads_per_run=threads)
     return suite
 
 
@@ -309,7 +311,8 @@ def _number(value):
 
 
 def run_rows(cases, runs_dir):
-    """One row per run: case, kind, seed, status, folder, source, the error of a failed run, the scalar metrics."""
+    """One row per run: case, kind, seed, status, folder, source, the error of a failed run, the workers it lost
+    (``lost_workers``, ``lost_reason``: see :func:`experiments.pool.lost_workers`) and the scalar metrics."""
     rows = []
     for case in cases:
         for task in case.runs:
@@ -322,6 +325,8 @@ def run_rows(cases, runs_dir):
             if status == FAILED:
                 text = json.loads((folder / FAILED_FILE).read_text()).get("traceback", "").strip()
                 row["error"] = text.splitlines()[-1] if text else ""
+            lost = lost_workers(folder)
+            row.update(lost_workers=len(lost), lost_reason=lost[-1].get("reason") if lost else None)
             if status in (DONE, STALE):
                 metrics = json.loads((folder / METRICS_FILE).read_text())
                 row.update({k: v for k, v in metrics.items() if isinstance(v, (int, float, bool)) or v is None})
@@ -431,7 +436,7 @@ def suite_csv(rows, entries):
     return buffer.getvalue()
 
 
-def write_suite(cases, out_dir, runs_wall_s=None):
+def write_suite(cases, out_dir, runs_wall_s=None, numba_threads_per_run=None):
     """Write ``suite.csv``, ``suite.md`` and ``suite.json`` from the run folders; returns the suite dict.
 
     Parameters
@@ -440,6 +445,8 @@ def write_suite(cases, out_dir, runs_wall_s=None):
     out_dir : path
     runs_wall_s : float, optional
         Wall time of the runs of this invocation, s (kept in ``suite.json``).
+    numba_threads_per_run : int, optional
+        The numba threads each run of this invocation computed on (kept in ``suite.json``).
     """
     out_dir = Path(out_dir)
     rows = run_rows(cases, out_dir / RUNS_DIR)
@@ -450,6 +457,7 @@ def write_suite(cases, out_dir, runs_wall_s=None):
         "written_utc": utc_stamp(iso=True),
         "git": git_state(),
         "runs_wall_s": runs_wall_s,
+        "numba_threads_per_run": numba_threads_per_run,
         "columns": [{"key": c.key, "header": c.header, "worst": c.worst} for c in COLUMNS],
         "cases": entries,
         "runs": rows,

@@ -21,8 +21,10 @@ local process pool (``workers``) or on a Dask cluster (``scheduler``, through ``
 :func:`experiments.pool.run_tasks`: each worker returns its record and the parent writes it at once into
 ``runs/<name>/`` (a temporary folder renamed into place), so a crash or Ctrl-C loses only the runs in flight and
 re-running the sweep skips the finished ones. A run that raises is recorded in ``runs/<name>/failed.json`` with its
-traceback and retried by the next invocation; the sweep goes on. ``summary.csv`` has one row per run: its grid
-values, seed, status and scalar metrics; ``sweep.json`` names the sweep, its base scenario and its grid keys.
+traceback and retried by the next invocation; the sweep goes on. A run whose worker process dies (the out-of-memory
+killer) is run once more on a new worker; one that loses a second worker is recorded failed. ``summary.csv`` has one
+row per run: its grid values, seed, status, lost workers (how many and why) and scalar metrics; ``sweep.json`` names
+the sweep, its base scenario and its grid keys, and says where the runs ran and on how many numba threads each.
 """
 
 from __future__ import annotations
@@ -33,17 +35,22 @@ import io
 import itertools
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from experiments.pool import execute_task, run_status, run_tasks
+from experiments.pool import DONE, execute_task, lost_workers, numba_threads, run_status, run_tasks
 from experiments.results import METRICS_FILE, dumps_json, write_atomically
 from experiments.runner import run_episode
 from experiments.scenario import scenario_from_table
 from experiments.tables import ScenarioError, TableReader, flatten, read_toml
 
 SWEEP_FILE = "sweep.json"
-"""Next to ``summary.csv``: the sweep's name, file, base scenario and grid keys."""
+"""Next to ``summary.csv``: the sweep's name, file, base scenario, grid keys, workers and numba threads per run."""
+MAX_SEEDS = 10_000
+"""The largest seed count a sweep file may ask for (``seeds = N``): more is a typo, not a sweep."""
+MAX_RUN_NAME = 250
+"""Bytes of a run's folder name at most: file systems take 255, and the temporary ``.<name>.tmp`` adds 5."""
 
 
 @dataclass(frozen=True)
@@ -82,13 +89,17 @@ class Sweep:
 
 
 def apply_dotted(table, key, value, source):
-    """Set ``value`` at the dotted ``key`` of a nested table (numbers after dots index lists); in place."""
+    """Set ``value`` at the dotted ``key`` of a nested table (numbers after dots index lists); in place.
+
+    The table gets a copy of ``value``, so that a later key into it changes this table only.
+    """
+    value = copy.deepcopy(value)
     parts = key.split(".")
     node = table
     for depth, part in enumerate(parts):
         last = depth == len(parts) - 1
         if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
+            if not (part.isascii() and part.isdigit()) or int(part) >= len(node):
                 raise ScenarioError(f"{source}: {key}: {part!r} is not an index of a list of {len(node)} items")
             if last:
                 node[int(part)] = value
@@ -104,14 +115,33 @@ def apply_dotted(table, key, value, source):
     return table
 
 
-def _base_table_with_defaults(base_path, table):
-    """The base scenario's table with list defaults filled in, so that a grid key can index them."""
-    scenario = scenario_from_table(table, str(base_path), base_path.parent, base_path.stem)
-    return copy.deepcopy(scenario.table)
+def _base_table(path, base):
+    """The path and the table (list defaults filled in, so that a grid key can index them) of a sweep's base.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the sweep file, its ``base`` key and the path looked for (or the base's own problem).
+    """
+    candidate = Path(os.path.abspath(path.parent / base))
+    looked_for = f"{candidate} ({base!r} from the sweep file's folder)"
+    if not candidate.is_file():
+        problem = "is a folder" if candidate.is_dir() else "does not exist"
+        raise ScenarioError(f"{path}: base: expected a scenario file, but {looked_for} {problem}")
+    base_path = candidate.resolve()
+    try:
+        table = read_toml(base_path)
+        scenario = scenario_from_table(table, str(base_path), base_path.parent, base_path.stem)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path}: base: {exc}") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: base: cannot read {looked_for}: {exc.strerror}") from None
+    return base_path, copy.deepcopy(scenario.table)
 
 
 def _value_label(value):
-    text = json.dumps(value, separators=(",", ":"))
+    """A grid value in a run's folder name: compact JSON without quotes, ``/`` as ``_`` (a TOML date as text)."""
+    text = json.dumps(value, separators=(",", ":"), default=str)
     return text.replace("/", "_").replace('"', "")
 
 
@@ -120,11 +150,16 @@ def load_sweep(path):
     path = Path(path)
     reader = TableReader(read_toml(path), str(path))
     name = reader.string("name", path.stem)
-    base_path = (path.parent / reader.string("base")).resolve()
+    if name in ("", ".", "..") or any(c in name for c in "/\\\0"):
+        reader.fail("name", "a folder name (not empty, . or .., without / or \\)", name)
+    base = reader.string("base")
     if isinstance(reader.table.get("seeds"), list):
         seeds = reader.integers("seeds", minimum=0)
     else:
-        seeds = list(range(reader.integer("seeds", 1, minimum=1)))
+        count = reader.integer("seeds", 1, minimum=1)
+        if count > MAX_SEEDS:
+            reader.fail("seeds", f"a count of at most {MAX_SEEDS} seeds", count)
+        seeds = list(range(count))
     fixed = flatten(reader.section("set").table)
     grid = flatten(reader.section("grid").table)
     reader.finish()
@@ -136,20 +171,31 @@ def load_sweep(path):
             raise ScenarioError(f"{path}: grid.{key}: expected distinct values, got {', '.join(repeated)} twice")
     if len(set(seeds)) != len(seeds):
         raise ScenarioError(f"{path}: seeds: expected distinct seeds, got {seeds}")
-    base = read_toml(base_path)
-    base = _base_table_with_defaults(base_path, base)
+    base_path, base = _base_table(path, base)
     for key, value in fixed.items():
         apply_dotted(base, key, value, f"{path}: set")
     keys = tuple(grid)
     runs = []
+    labels = {}
     for combination in itertools.product(*(grid[k] for k in keys)):
         values = dict(zip(keys, combination, strict=True))
+        label = "__".join(f"{k}={_value_label(v)}" for k, v in values.items())
+        if label in labels:
+            raise ScenarioError(
+                f"{path}: grid: the grid points {labels[label]} and {values} would share the run folder name {label}"
+            )
+        labels[label] = values
+        longest = f"{label}__seed={max(seeds)}" if label else f"seed={max(seeds)}"
+        if len(longest.encode()) > MAX_RUN_NAME:
+            raise ScenarioError(
+                f"{path}: grid: the grid point {values} makes a run folder name of {len(longest.encode())} bytes, "
+                f"more than the {MAX_RUN_NAME} a file system takes; use shorter values"
+            )
         table = copy.deepcopy(base)
         for key, value in values.items():
             apply_dotted(table, key, value, f"{path}: grid")
         scenario_from_table(table, f"{path} (grid point {values})", base_path.parent, base_path.stem)
         for seed in seeds:
-            label = "__".join(f"{k}={_value_label(v)}" for k, v in values.items())
             run_name = f"{label}__seed={seed}" if label else f"seed={seed}"
             runs.append(RunSpec(run_name, values, seed, table, str(base_path), str(base_path.parent), base_path.stem))
     return Sweep(name=name, source=str(path), keys=keys, runs=tuple(runs))
@@ -177,7 +223,11 @@ def run_sweep(sweep, out_dir, workers=None, scheduler=None, progress=None, comma
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     about = {"name": sweep.name, "source": sweep.source, "base": sweep.runs[0].source, "keys": list(sweep.keys)}
-    write_atomically(out_dir / SWEEP_FILE, dumps_json({**about, "runs": len(sweep.runs)}))
+    where = {"scheduler": scheduler} if scheduler is not None else {"workers": workers or 1}
+    threads = numba_threads(workers, scheduler)
+    write_atomically(
+        out_dir / SWEEP_FILE, dumps_json({**about, "runs": len(sweep.runs), **where, "numba_threads_per_run": threads})
+    )
     try:
         run_tasks(sweep.runs, runs_dir, workers, scheduler, progress, command)
     finally:
@@ -187,11 +237,17 @@ def run_sweep(sweep, out_dir, workers=None, scheduler=None, progress=None, comma
 
 
 def summary_rows(sweep, runs_dir):
-    """One dict per run of the sweep: name, grid values, seed, status and the scalar metrics."""
+    """One dict per run of the sweep: name, grid values, seed, status, lost workers and the scalar metrics.
+
+    ``lost_workers`` counts the attempts at the run whose worker process died (a run is run again once after a lost
+    worker, then recorded failed); ``lost_reason`` says why the last of them was lost.
+    """
     rows = []
     for spec in sweep.runs:
         row = {"run": spec.name, **spec.values, "seed": spec.seed, "status": run_status(runs_dir / spec.name)}
-        if row["status"] == "done":
+        lost = lost_workers(runs_dir / spec.name)
+        row.update(lost_workers=len(lost), lost_reason=lost[-1].get("reason") if lost else None)
+        if row["status"] == DONE:
             metrics = json.loads((runs_dir / spec.name / METRICS_FILE).read_text())
             row.update({k: v for k, v in metrics.items() if isinstance(v, (int, float, bool)) or v is None})
         rows.append(row)
@@ -199,8 +255,8 @@ def summary_rows(sweep, runs_dir):
 
 
 def summary_csv(sweep, rows):
-    """The rows as CSV text; columns in a stable order (run, grid keys, seed, status, then metrics)."""
-    columns = ["run", *sweep.keys, "seed", "status"]
+    """The rows as CSV text; columns in a stable order (run, grid keys, seed, status, lost workers, then metrics)."""
+    columns = ["run", *sweep.keys, "seed", "status", "lost_workers", "lost_reason"]
     for row in rows:
         columns += [k for k in row if k not in columns]
     buffer = io.StringIO()

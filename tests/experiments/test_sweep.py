@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import textwrap
 
 import pytest
 
-from experiments.sweep import apply_dotted, load_sweep, run_sweep
+from experiments.sweep import RunSpec, apply_dotted, load_sweep, run_sweep
 from experiments.tables import ScenarioError
 
 
@@ -73,9 +74,18 @@ def _rows(path):
         return list(csv.DictReader(stream))
 
 
+@dataclasses.dataclass(frozen=True)
+class FailsInItsWorker(RunSpec):
+    """A sweep run that raises inside its worker, as a run that meets a bug does."""
+
+    def run(self):
+        raise RuntimeError("the run met a bug")
+
+
 def test_local_sweep_writes_each_run_resumes_and_records_failures(sweep_file, tmp_path):
-    # The second start pose puts the car in a wall: that run fails inside its worker; the sweep goes on.
-    sweep = load_sweep(sweep_file('"start.y" = [0.0, 5.0]', seeds="[0]"))
+    # The second run fails inside its worker; the sweep goes on.
+    sweep = load_sweep(sweep_file('"start.y" = [0.0, 0.1]', seeds="[0]"))
+    sweep = dataclasses.replace(sweep, runs=(sweep.runs[0], FailsInItsWorker(**vars(sweep.runs[1]))))
     out = tmp_path / "out"
     seen = []
     rows = run_sweep(sweep, out, workers=2, progress=lambda done, total, name, status: seen.append((done, status)))
@@ -83,9 +93,9 @@ def test_local_sweep_writes_each_run_resumes_and_records_failures(sweep_file, tm
     assert sorted(s for _, s in seen[1:]) == ["done", "failed"]
     assert [row["status"] for row in rows] == ["done", "failed"]
     failed = json.loads((out / "runs" / sweep.runs[1].name / "failed.json").read_text())
-    assert "puts the car inside a wall" in failed["traceback"]
+    assert "RuntimeError: the run met a bug" in failed["traceback"]
     summary = _rows(out / "summary.csv")
-    assert [r["start.y"] for r in summary] == ["0.0", "5.0"]
+    assert [r["start.y"] for r in summary] == ["0.0", "0.1"]
     assert float(summary[0]["rmse_xy_m"]) > 0.0 and summary[1]["rmse_xy_m"] == ""
     finished = out / "runs" / sweep.runs[0].name / "metrics.json"
     stamp = finished.stat().st_mtime_ns
