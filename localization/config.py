@@ -107,6 +107,18 @@ class FilterConfig:
         "m, m, rad",
         minimum=0.0,
     )
+    recovery_candidates: int = setting(
+        30,
+        "health recovery: each guess over the whole map is drawn from this many poses over free space, by their "
+        "likelihood on the current scan (1: a plain uniform guess)",
+        minimum=1,
+    )
+    recovery_margin: float = setting(
+        0.35,
+        "health recovery: a pose flagged lost is searched for at once when one of the candidate poses over free "
+        "space beats every particle on the scan by this much squashed log-likelihood per scored beam",
+        minimum=0.0,
+    )
     walls_stop_particles: bool = setting(
         True, "a particle whose motion would end in a wall or off the map does not make it (map-aware motion)"
     )

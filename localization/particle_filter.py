@@ -9,11 +9,13 @@ After each scan the filter scores its own health from the scan (:class:`~localiz
 share of returns that agree with the map seen from the estimate) and a detector with hysteresis decides whether
 the pose is lost (:class:`~localization.health.LostDetector`). Recovery (``recovery``):
 
-- ``"health"``: once the pose is lost and its smoothed health has fallen below ``recovery_below`` times the
-  detector's baseline (a pose far off, not one a little off: false alarms sit well above it), and until the pose is
-  found, ``recovery_rate`` of the particles per second are replaced at resampling, drawn around the estimate
-  (``recovery_local_std``) for the first ``recovery_local_s`` seconds, then uniformly over free space (the
-  default);
+- ``"health"`` (the default): once the pose is lost and either its smoothed health has fallen below
+  ``recovery_below`` times the detector's baseline (a pose far off, not one a little off: false alarms sit well
+  above it) or one of ``recovery_candidates`` x N poses drawn over free space fits the scan better than every
+  particle by ``recovery_margin`` per beam, and until the pose is found, ``recovery_rate`` of the particles per
+  second are replaced at resampling: drawn around the estimate (``recovery_local_std``) for the first
+  ``recovery_local_s`` seconds, then over free space, each the pick by likelihood on the scan of
+  ``recovery_candidates`` uniform poses;
 - ``"augmented"``: augmented MCL (Probabilistic Robotics table 8.3) on the per-beam scan likelihood: particles are
   drawn over free space when its fast average falls below its slow one;
 - ``"off"``.
@@ -443,7 +445,12 @@ class ParticleFilter:
             self._lost_since_s = stamp_s
         # Once far off, the search goes on until the pose is found, whatever the guesses do to the health meanwhile.
         self._searching = self._searching or (
-            lost and detector_says_searching(self._detector, self.config.recovery_below)
+            lost
+            and self.config.recovery == "health"
+            and (
+                detector_says_searching(self._detector, self.config.recovery_below)
+                or self._fits_better_elsewhere(log_likelihood, ranges, angles)
+            )
         )
         lost_for_s = 0.0 if self._lost_since_s is None else stamp_s - self._lost_since_s
         recovery = self.config.recovery
@@ -460,7 +467,7 @@ class ParticleFilter:
             effective_sample_size(posterior) < resampling.ess_threshold * n
         )
         if wants_resample or inject > 0:
-            self._resample_particles(inject, estimate if local else None)
+            self._resample_particles(inject, estimate if local else None, ranges, angles)
 
     def _injection_probability(self, log_prior: np.ndarray, log_likelihood: np.ndarray, beam_count: int) -> float:
         """Augmented MCL on the per-beam likelihood, so that the rates do not depend on the number of beams."""
@@ -474,10 +481,12 @@ class ParticleFilter:
         self._log_w_fast = np.logaddexp(np.log1p(-a_fast) + self._log_w_fast, np.log(a_fast) + log_w_avg)
         return max(0.0, 1.0 - float(np.exp(self._log_w_fast - self._log_w_slow)))
 
-    def _resample_particles(self, inject_probability: float, near: np.ndarray | None) -> None:
+    def _resample_particles(
+        self, inject_probability: float, near: np.ndarray | None, ranges: np.ndarray, angles: np.ndarray
+    ) -> None:
         """Resample, each new particle being a random guess with probability ``inject_probability`` (around
-        ``near`` with ``recovery_local_std`` if given, else uniform over free space) and a draw from the weights
-        otherwise.
+        ``near`` with ``recovery_local_std`` if given, else over free space: :meth:`_global_guesses` on the scan
+        ``ranges`` (m) at beam ``angles`` (rad)) and a draw from the weights otherwise.
 
         With ``kld_sampling`` on, a filter that searches the whole map (guesses over free space) keeps
         ``max_particles``; otherwise the guesses are interleaved with the draws before KLD sampling counts the
@@ -491,7 +500,7 @@ class ParticleFilter:
         injected = int(np.count_nonzero(guessed))
         if injected:
             if near is None:
-                particles[guessed] = self.grid.sample_free_poses(injected, self.rng)
+                particles[guessed] = self._global_guesses(injected, ranges, angles)
             else:
                 guesses = near + self.rng.standard_normal((injected, 3)) * np.asarray(self.config.recovery_local_std)
                 guesses[:, 2] = wrap_angle(guesses[:, 2])
@@ -515,6 +524,32 @@ class ParticleFilter:
         self._particles = particles
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
+
+    def _fits_better_elsewhere(self, log_likelihood: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> bool:
+        """Whether one of ``recovery_candidates`` x N poses drawn over free space explains the scan (``ranges``
+        ``(B,)`` m at ``angles`` ``(B,)`` rad) better than every particle does (``log_likelihood`` ``(N,)``), by
+        ``recovery_margin`` per beam: the evidence that a pose flagged lost is really off."""
+        per_particle = self.config.recovery_candidates
+        if per_particle == 1 or ranges.size == 0:
+            return False
+        candidates = self.grid.sample_free_poses(per_particle * self.num_particles, self.rng)
+        scores = np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
+        best_particle = np.max(np.nan_to_num(log_likelihood, nan=-np.inf))
+        return bool(np.max(scores) - best_particle > self.config.recovery_margin * ranges.size)
+
+    def _global_guesses(self, count: int, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """``count`` poses ``(count, 3)`` over free space, each drawn from ``recovery_candidates`` uniform ones by
+        their likelihood on the scan: a proposal that puts the search's guesses where the scan fits."""
+        per_guess = self.config.recovery_candidates
+        if per_guess == 1:
+            return self.grid.sample_free_poses(count, self.rng)
+        candidates = self.grid.sample_free_poses(count * per_guess, self.rng)
+        log_likelihood = np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
+        best = float(np.max(log_likelihood))
+        if not math.isfinite(best):
+            return candidates[:count]
+        probabilities = np.exp(log_likelihood - best)
+        return candidates[self.rng.choice(candidates.shape[0], size=count, p=probabilities / probabilities.sum())]
 
     def estimate(self) -> np.ndarray:
         """The pose estimate ``[x, y, theta]``: weighted mean position and weighted circular mean heading.

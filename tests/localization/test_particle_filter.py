@@ -273,7 +273,8 @@ def test_particles_injected_by_recovery_stay_out_of_the_estimate_until_a_scan_we
         box_room(), num_particles=100, rng=np.random.default_rng(3), recovery="augmented", kld_sampling=False
     )
     pf.initialize([1.0, -1.0, 0.3], std=[0.01, 0.01, 0.01])
-    pf._resample_particles(inject_probability=0.3, near=None)  # as an update does when the likelihood collapses
+    # As an update does when the likelihood collapses; with no beams to score them on, the guesses are uniform.
+    pf._resample_particles(0.3, None, ranges=np.zeros(0), angles=np.zeros(0))
     injected = pf.last_injected
     particles = pf.particles
     spread = np.hypot(particles[:, 0] - 1.0, particles[:, 1] + 1.0) > 0.2
@@ -284,7 +285,7 @@ def test_particles_injected_by_recovery_stay_out_of_the_estimate_until_a_scan_we
     assert pf.effective_sample_size() == pytest.approx(100.0)  # the weights themselves stay uniform
 
 
-def pinned_run(walls_stop_particles, seed=7):
+def pinned_run(walls_stop_particles, seed=7, recovery="health"):
     """The car, its lidar 0.275 m ahead of base_link, is pinned with the lidar 5 cm from the 10 m box room's east
     wall for 3 s while the wheels report 2 m/s; returns the position errors of the pinned seconds."""
     grid = box_room()
@@ -299,6 +300,7 @@ def pinned_run(walls_stop_particles, seed=7):
         range_method="exact",
         lidar_offset_x=0.275,
         walls_stop_particles=walls_stop_particles,
+        recovery=recovery,
     )
     pf.initialize(pinned, std=(0.02, 0.02, 0.02))
     errors = []
@@ -311,4 +313,55 @@ def pinned_run(walls_stop_particles, seed=7):
 
 def test_walls_stop_the_estimate_of_a_pinned_car_whose_wheels_spin_and_without_them_it_goes_through():
     assert pinned_run(walls_stop_particles=True).max() < 0.3
-    assert pinned_run(walls_stop_particles=False)[-1] > 1.0
+    assert pinned_run(walls_stop_particles=True, recovery="off").max() < 0.3
+    # Without walls, only recovery (which searches once the estimate is far through the wall) brings it back.
+    assert pinned_run(walls_stop_particles=False, recovery="off")[-1] > 1.0
+
+
+def _first_back(errors, within_m=0.3):
+    """Index of the first scan from which the position error stays within ``within_m``."""
+    outside = np.flatnonzero(errors > within_m)
+    return 0 if outside.size == 0 else int(outside[-1]) + 1
+
+
+def test_scan_scored_guesses_find_a_kidnapped_car_sooner_than_uniform_ones(room, room_sensor):
+    def scans_until_back(candidates, seed):
+        rng = np.random.default_rng(seed)
+        scanner = range_method(room, "exact")
+        before = trajectory([1.0, 1.0, 0.0], 0.5, np.zeros(40))
+        after = trajectory([6.0, 1.5, 2.0], 0.0, np.zeros(200))
+        pf = ParticleFilter(
+            room,
+            100,
+            rng=np.random.default_rng(seed + 1),
+            sensor_model=room_sensor,
+            recovery_candidates=candidates,
+            kld_sampling=False,
+        )
+        pf.initialize(before[0])
+        drive(pf, scanner, before, rng)
+        return _first_back(position_errors(drive(pf, scanner, after, rng), after))
+
+    # 100 particles: uniform guesses take 47-192 scans over these seeds; guesses scored on the scan 47-59.
+    uniform = [scans_until_back(1, seed) for seed in (41, 51, 61)]
+    scored = [scans_until_back(30, seed) for seed in (41, 51, 61)]
+    assert max(scored) < 100 and np.mean(scored) <= 0.6 * np.mean(uniform), (scored, uniform)
+
+
+def test_global_guesses_are_drawn_where_the_scan_fits(room, room_sensor):
+    truth = np.array([6.0, 1.5, 2.0])
+    scan = range_method(room, "exact").ranges(truth, SCAN_ANGLES)[0]
+    beams = room_sensor.select_beams(SCAN_ANGLES)
+
+    def near_truth(candidates):
+        pf = ParticleFilter(
+            room, 200, rng=np.random.default_rng(5), sensor_model=room_sensor, recovery_candidates=candidates
+        )
+        guesses = pf._global_guesses(4000, scan[beams], SCAN_ANGLES[beams])
+        assert guesses.shape == (4000, 3) and np.all(room.is_free(guesses[:, :2]))
+        close = np.hypot(*(guesses[:, :2] - truth[:2]).T) < 0.5
+        return np.mean(close & (np.abs(wrap_angle(guesses[:, 2] - truth[2])) < 0.3))
+
+    # Uniform guesses land near the truth about 0.785 m^2 / 40 m^2 x 0.6 rad / 2 pi = 0.2 % of the time.
+    assert near_truth(1) < 0.01
+    assert near_truth(30) > 0.05
