@@ -70,13 +70,20 @@ def three_points(tmp_path, write_scenario):
     return load_sweep(path)
 
 
-@posix_only
-def test_a_worker_killed_in_a_run_costs_that_run_one_retry_and_the_others_nothing(three_points, tmp_path):
-    sweep = _dying_sweep(three_points, tmp_path, deaths=[0, 1, 0])
-    victim = sweep.runs[1].name
+def _run_dying_sweep(sweep, tmp_path, deaths):
+    """Run ``sweep`` on 2 workers with each run's worker killed ``deaths[i]`` times; ``(sweep, out, rows, seen)``,
+    ``seen`` the ``(run name, status)`` of each progress report."""
+    sweep = _dying_sweep(sweep, tmp_path, deaths)
     out = tmp_path / "out"
     seen = []
     rows = run_sweep(sweep, out, workers=2, progress=lambda done, total, name, status: seen.append((name, status)))
+    return sweep, out, rows, seen
+
+
+@posix_only
+def test_a_worker_killed_in_a_run_costs_that_run_one_retry_and_the_others_nothing(three_points, tmp_path):
+    sweep, out, rows, seen = _run_dying_sweep(three_points, tmp_path, deaths=[0, 1, 0])
+    victim = sweep.runs[1].name
     assert [row["status"] for row in rows] == ["done", "done", "done"]
     assert [status for name, status in seen if name == victim] == ["retried", "done"]
     assert sorted(status for name, status in seen if name not in (None, victim)) == ["done", "done"]
@@ -100,11 +107,8 @@ def test_a_worker_killed_in_a_run_costs_that_run_one_retry_and_the_others_nothin
 
 @posix_only
 def test_a_run_that_loses_two_workers_is_recorded_failed_and_the_sweep_goes_on(three_points, tmp_path):
-    sweep = _dying_sweep(three_points, tmp_path, deaths=[2, 0, 0])
+    sweep, out, rows, seen = _run_dying_sweep(three_points, tmp_path, deaths=[2, 0, 0])
     doomed = sweep.runs[0].name
-    out = tmp_path / "out"
-    seen = []
-    rows = run_sweep(sweep, out, workers=2, progress=lambda done, total, name, status: seen.append((name, status)))
     assert [row["status"] for row in rows] == ["failed", "done", "done"]
     assert [status for name, status in seen if name == doomed] == ["retried", "failed"]
     failed = json.loads((out / "runs" / doomed / "failed.json").read_text())

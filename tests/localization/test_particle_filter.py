@@ -110,7 +110,7 @@ def test_global_localisation_finds_the_pose_in_an_asymmetric_room(room, room_sen
     assert errors[-40:].max() < 0.1
 
 
-def kidnapped_run(grid, sensor_model, recovery, seed):
+def kidnapped_run(grid, sensor_model, recovery, seed, num_particles=1000, **settings):
     """Track at one pose for 1 s, then the car is carried 5 m away; returns the position errors after that."""
     rng = np.random.default_rng(seed)
     scanner = range_method(grid, "exact")
@@ -118,11 +118,12 @@ def kidnapped_run(grid, sensor_model, recovery, seed):
     after = trajectory([6.0, 1.5, 2.0], 0.0, np.zeros(200))
     pf = ParticleFilter(
         grid,
-        1000,
+        num_particles,
         rng=np.random.default_rng(seed + 1),
         sensor_model=sensor_model,
         recovery=recovery,
         kld_sampling=False,
+        **settings,
     )
     pf.initialize(before[0])
     assert position_errors(drive(pf, scanner, before, rng), before).max() < 0.1
@@ -326,21 +327,8 @@ def _first_back(errors, within_m=0.3):
 
 def test_scan_scored_guesses_find_a_kidnapped_car_sooner_than_uniform_ones(room, room_sensor):
     def scans_until_back(candidates, seed):
-        rng = np.random.default_rng(seed)
-        scanner = range_method(room, "exact")
-        before = trajectory([1.0, 1.0, 0.0], 0.5, np.zeros(40))
-        after = trajectory([6.0, 1.5, 2.0], 0.0, np.zeros(200))
-        pf = ParticleFilter(
-            room,
-            100,
-            rng=np.random.default_rng(seed + 1),
-            sensor_model=room_sensor,
-            recovery_candidates=candidates,
-            kld_sampling=False,
-        )
-        pf.initialize(before[0])
-        drive(pf, scanner, before, rng)
-        return _first_back(position_errors(drive(pf, scanner, after, rng), after))
+        errors = kidnapped_run(room, room_sensor, "health", seed, num_particles=100, recovery_candidates=candidates)
+        return _first_back(errors)
 
     # 100 particles: uniform guesses take 47-192 scans over these seeds; guesses scored on the scan 47-59.
     uniform = [scans_until_back(1, seed) for seed in (41, 51, 61)]
