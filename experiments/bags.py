@@ -1,7 +1,8 @@
 """ROS 2 bags without ROS: record a simulated run, and replay the filter offline on any bag (the rosbags library).
 
 :func:`record_bag` runs a scenario and writes what the car's drivers and the filter would have published, in the
-message types a ROS 2 graph uses (a rosbag2 folder: sqlite3 storage, CDR messages, with their definitions):
+message types a ROS 2 graph uses (a rosbag2 folder of CDR messages with their definitions, stored as MCAP, the
+ROS 2 default since Iron that Foxglove opens, or as sqlite3 on request):
 
 =====================  ===============================  ==========================================================
 topic                  type                             content
@@ -185,15 +186,22 @@ class _BagRecorder(EpisodeListener):
         self._write("tf", stamp, self.build.transforms(stamp, [("map", "base_link_pf", estimate.mean)]))
 
 
-def record_bag(scenario, bag_dir, seed=None, progress=None):
-    """Run ``scenario`` and write it as a ROS 2 bag in ``bag_dir`` (which must not exist); returns the record."""
-    from rosbags.rosbag2 import Writer
+BAG_STORAGES = ("mcap", "sqlite3")
+"""The rosbag2 storage formats :func:`record_bag` writes; the first is the default."""
+
+
+def record_bag(scenario, bag_dir, seed=None, progress=None, storage=BAG_STORAGES[0]):
+    """Run ``scenario`` and write it as a ROS 2 bag in ``bag_dir`` (which must not exist) with ``storage`` (one of
+    :data:`BAG_STORAGES`); returns the record."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
 
     bag_dir = Path(bag_dir)
     if bag_dir.exists():
         raise FileExistsError(f"{bag_dir}: already exists; rosbag2 writes a new folder")
+    if storage not in BAG_STORAGES:
+        raise ValueError(f"storage: expected one of {list(BAG_STORAGES)}, got {storage!r}")
     store = _typestore()
-    with Writer(bag_dir, version=8) as writer:
+    with Writer(bag_dir, version=8, storage_plugin=StoragePlugin[storage.upper()]) as writer:
         recorder = _BagRecorder(writer, store, scenario.sim.lidar.offset_x)
         return run_episode(scenario, seed, progress=progress, listener=recorder)
 

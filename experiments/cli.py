@@ -275,7 +275,7 @@ def command_record(args):
     check_output_folder("--bag", args.bag, new=True)
     seed = scenario.seed if args.seed is None else args.seed
     with _progress_bar(args, scenario.duration, f"{scenario.name} seed {seed}", "sim s") as bar:
-        record = record_bag(scenario, args.bag, seed, progress=lambda t: bar.update(t - bar.n))
+        record = record_bag(scenario, args.bag, seed, progress=lambda t: bar.update(t - bar.n), storage=args.storage)
         bar.update(scenario.duration - bar.n)
     print(args.bag)
     _say(args, format_metrics(record.metrics()))
@@ -516,6 +516,12 @@ def build_parser():
     record.add_argument("--bag", required=True, help="the bag folder to create")
     record.add_argument("--seed", type=_seed, help="the run's seed (default: the scenario's)")
     record.add_argument("--map", help="use this map instead of the scenario's")
+    record.add_argument(
+        "--storage",
+        choices=["mcap", "sqlite3"],
+        default="mcap",
+        help="rosbag2 storage: mcap (the ROS 2 default since Iron, opened by Foxglove; default) or sqlite3",
+    )
     record.set_defaults(handler=command_record)
 
     replay = commands.add_parser("replay", parents=[common], help="run the filter offline on a ROS 2 bag")

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
 from experiments.bags import TOPICS, BagError, ReplayOptions, record_bag, replay_bag
 from experiments.cli import EXIT_OK, EXIT_USAGE, main
@@ -101,6 +102,20 @@ def test_record_and_replay_commands(four_second_scenario, tmp_path, capsys):
     assert "replay needs the map" in capsys.readouterr().err
     assert main(["replay", str(tmp_path / "nothing"), "--map", "basement_loop", "--quiet"]) == EXIT_USAGE
     assert "cannot open as a ROS 2 bag" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("option", "storage", "suffix"), [([], "mcap", ".mcap"), (["--storage", "sqlite3"], "sqlite3", ".db3")]
+)
+def test_bags_are_written_as_mcap_unless_sqlite3_is_asked_for(four_second_scenario, tmp_path, option, storage, suffix):
+    bag = tmp_path / "bag"
+    assert main(["record", str(four_second_scenario), "--bag", str(bag), "--quiet", *option]) == EXIT_OK
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["storage_identifier"] == storage
+    assert [name[-len(suffix) :] for name in info["relative_file_paths"]] == [suffix]
+    out = tmp_path / "replay"
+    assert main(["replay", str(bag), "--scenario", str(four_second_scenario), "--out", str(out), "--quiet"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["rmse_xy_m"] < 0.1
 
 
 def test_a_bag_folder_named_dot_bag_is_read_as_ros_2(four_second_scenario, tmp_path):
