@@ -42,6 +42,7 @@ from experiments.runner import (
     decimate_particles,
     nanoseconds,
     run_episode,
+    snapshot_array,
     warning_entry,
 )
 from experiments.scenario import Recording
@@ -467,7 +468,7 @@ class _Replay:
             seed=self.seed,
             timeseries={name: table[:, i] for i, name in enumerate(TIMESERIES_COLUMNS)},
             particle_times=np.array(self.snapshot_times),
-            particles=np.array(self.snapshots, dtype=np.float32).reshape(len(self.snapshots), -1, 3),
+            particles=snapshot_array(self.snapshots, Recording.particle_snapshot_count),
             disturbances=[],
             collisions=[],
             warnings=[warning_entry(w) for w in self.localizer.warnings],

@@ -195,7 +195,7 @@ def run_episode(scenario, seed=None, progress=None, listener=None):
         seed=seed,
         timeseries={name: table[:, i] for i, name in enumerate(TIMESERIES_COLUMNS)},
         particle_times=np.array(snapshot_times, dtype=float),
-        particles=np.array(snapshots, dtype=np.float32).reshape(len(snapshots), -1, 3),
+        particles=snapshot_array(snapshots, scenario.recording.particle_snapshot_count),
         disturbances=[
             {"kind": d.kind, "start_s": d.start, "end_s": min(d.end, scenario.duration)} for d in scenario.disturbances
         ],
@@ -204,6 +204,11 @@ def run_episode(scenario, seed=None, progress=None, listener=None):
         sim_s=sim.time,
         wall_s=wall,
     )
+
+
+def snapshot_array(snapshots, count):
+    """The snapshots, a list of ``(count, 3)`` arrays, as one ``(K, count, 3)`` float32 array (``K`` may be 0)."""
+    return np.array(snapshots, dtype=np.float32).reshape(len(snapshots), count, 3)
 
 
 def decimate_particles(particles, count):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments.runner import EpisodeListener, decimate_particles, run_episode
+from experiments.runner import EpisodeListener, decimate_particles, run_episode, snapshot_array
 from experiments.scenario import load_scenario
 from experiments.timeseries import TIMESERIES_COLUMNS
 
@@ -166,3 +166,9 @@ def test_snapshots_keep_their_shape_whatever_the_particle_count():
     few = decimate_particles(particles, 8)
     assert few.shape == (8, 3) and few.dtype == np.float32
     np.testing.assert_array_equal(few, particles[[0, 0, 0, 1, 1, 2, 2, 3]])
+
+
+def test_snapshots_keep_their_shape_even_when_there_are_none():
+    assert snapshot_array([], 200).shape == (0, 200, 3)
+    two = snapshot_array([np.zeros((200, 3)), np.ones((200, 3))], 200)
+    assert two.shape == (2, 200, 3) and two.dtype == np.float32 and two[1].sum() == 600.0
