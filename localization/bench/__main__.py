@@ -11,6 +11,7 @@ import numba
 import numpy as np
 
 from localization.bench.filter_bench import bench_filter, startup_seconds
+from localization.bench.neighbour import NEIGHBOURS, busy_neighbour
 from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
 from localization.bench.sensor_bench import bench_sensor
 from localization.bench.synthetic_map import maze_map
@@ -50,6 +51,15 @@ def print_raycast(grid: OccupancyGrid, args: argparse.Namespace) -> None:
         f"lookup memory cap {args.lookup_max_memory:g} MB (--lookup-max-memory); errors against exact; each built "
         "in a fresh process, build peak: the rise of its peak RSS"
     )
+    lookup = next(r for r in rows if r["method"] == "lookup")
+    for k in (1, 2):
+        gather = lookup.get(f"gather_mrays_per_s_{k}t", float("nan"))
+        if gather == gather:  # not NaN: a per-cell table
+            print(
+                f"lookup on {k} thread(s): {lookup[f'mrays_per_s_{k}t']:.1f} M rays/s, the memory's limit for its "
+                f"access pattern (the same reads alone) {gather:.1f} M rays/s: "
+                f"{lookup[f'mrays_per_s_{k}t'] / gather:.0%} of it"
+            )
     fastest = max(rows, key=lambda r: r["mrays_per_s_2t"])
     marching = next(r for r in rows if r["method"] == "ray_marching")
     print(
@@ -131,6 +141,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--poses", type=int, default=10_000, help="random free poses per ray casting call")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", choices=BENCHES, help="run one benchmark only")
+    parser.add_argument(
+        "--busy",
+        choices=NEIGHBOURS,
+        help="run the benchmarks next to a busy process: numba (a second filter updating 4000 particles on "
+        "numba's default threads) or spin (a plain loop on one core)",
+    )
     args = parser.parse_args(argv)
     try:
         grid = maze_map(args.synthetic_size) if args.synthetic_size else load_map(args.map)
@@ -142,12 +158,15 @@ def main(argv: list[str] | None = None) -> int:
         f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"numba {numba.__version__}, numpy {np.__version__}"
     )
-    if args.only in (None, "raycast"):
-        print_raycast(grid, args)
-    if args.only in (None, "filter"):
-        print_filter(grid, args)
-    if args.only in (None, "sensor"):
-        print_sensor(grid, args)
+    neighbour_map = args.map if not args.synthetic_size else "basement_loop"
+    print(f"neighbour: {f'a busy {args.busy} process' if args.busy else 'none (a quiet machine)'}")
+    with busy_neighbour(args.busy, neighbour_map):
+        if args.only in (None, "raycast"):
+            print_raycast(grid, args)
+        if args.only in (None, "filter"):
+            print_filter(grid, args)
+        if args.only in (None, "sensor"):
+            print_sensor(grid, args)
     return 0
 
 

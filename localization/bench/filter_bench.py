@@ -146,10 +146,13 @@ def bench_filter(
     for name in (*RANGE_METHODS, "plain"):
         for n in counts:
             rng = np.random.default_rng(seed)
+            # n particles, always: KLD sampling would take a spread cloud to max_particles, and recovery would
+            # inject guesses into a cloud that no scan fits.
+            fixed: dict[str, Any] = {"kld_sampling": False, "recovery": "off"}
             if name == "plain":
-                pf = ParticleFilter(grid, n, rng=rng, sensor_model=PlainSensorModel(grid))
+                pf = ParticleFilter(grid, n, rng=rng, sensor_model=PlainSensorModel(grid), **fixed)
             else:
-                pf = ParticleFilter(grid, n, rng=rng, range_method=name, lookup_max_memory=lookup_max_memory)
+                pf = ParticleFilter(grid, n, rng=rng, range_method=name, lookup_max_memory=lookup_max_memory, **fixed)
             pf.initialize_global()
             clouds = {"spread": pf.particles}
             pf.initialize(pose)
@@ -173,7 +176,9 @@ from localization.bench.synthetic_map import maze_map
 from localization.map import load_map
 from localization.particle_filter import ParticleFilter
 grid = maze_map(int(sys.argv[2])) if int(sys.argv[2]) else load_map(sys.argv[1])
-pf = ParticleFilter(grid, 4000, rng=np.random.default_rng(0), lookup_max_memory=float(sys.argv[3]))
+pf = ParticleFilter(
+    grid, 4000, rng=np.random.default_rng(0), lookup_max_memory=float(sys.argv[3]), kld_sampling=False
+)
 pf.initialize_global()
 pf.predict([0.05, 0.0, 0.0])
 angles = np.linspace(-2.35, 2.35, 1081)

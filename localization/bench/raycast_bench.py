@@ -4,6 +4,7 @@ method."""
 from __future__ import annotations
 
 import concurrent.futures
+import math
 import multiprocessing
 import resource
 import time
@@ -40,6 +41,62 @@ def _rays_per_second(method: RangeMethod, poses: np.ndarray, angles: np.ndarray,
             return calls * poses.shape[0] * angles.shape[0] / elapsed
 
 
+@numba.njit(cache=True, parallel=True)
+def _gather(table: np.ndarray, rows: np.ndarray, columns: np.ndarray, quantum: float, out: np.ndarray) -> None:
+    """The lookup's memory reads alone: ``out[p, b] = table[rows[p], columns[p, b]] * quantum``, with the rows and
+    columns the per-cell lookup would read worked out beforehand."""
+    for p in numba.prange(rows.shape[0]):
+        row = rows[p]
+        if row < 0:
+            out[p, :] = 0.0
+            continue
+        for b in range(columns.shape[1]):
+            out[p, b] = table[row, columns[p, b]] * quantum
+
+
+def lookup_reads(method: LookupRangeMethod, poses: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the per-cell lookup reads its table: the row of each pose ``(N,)`` (-1 off the free cells) and the
+    column of each beam ``(N, B)``, computed as the lookup kernel computes them (:func:`~localization.raycast.
+    lookup_row`, :func:`~localization.raycast.heading_bins`, :func:`~localization.raycast.lookup_column`)."""
+    table = method.table
+    if not isinstance(table, CellTable):
+        raise ValueError(f"the lookup table's layout is {table.kind!r}, not the per-cell one")
+    grid_poses = method.grid.poses_to_grid(poses)
+    n_bins = table.rows.shape[1]
+    ix, iy = np.floor(grid_poses[:, 0]).astype(np.int64), np.floor(grid_poses[:, 1]).astype(np.int64)
+    inside = (ix >= 0) & (iy >= 0) & (ix < method.grid.width) & (iy < method.grid.height)
+    rows = np.full(poses.shape[0], -1, dtype=np.int64)
+    rows[inside] = table.free_index[iy[inside], ix[inside]]
+    base = grid_poses[:, 2] * method.bins_per_radian
+    base = base - np.floor(base / n_bins) * n_bins
+    columns = np.floor(base[:, None] + method.beam_bins(angles)[None, :] + 0.5).astype(np.int64)
+    return rows, np.ascontiguousarray(np.mod(columns, n_bins).astype(np.int32))
+
+
+def gather_rays_per_second(
+    method: LookupRangeMethod, poses: np.ndarray, angles: np.ndarray, min_seconds: float = 0.5
+) -> float | None:
+    """Rays per second of the per-cell lookup table's access pattern alone (the memory's limit for it), or None for
+    a table of another layout.
+
+    The timed kernel only reads the table where the lookup would (:func:`lookup_reads`, worked out beforehand),
+    so the ratio of the lookup's rays per second to this is the share of the memory's limit the lookup reaches.
+    """
+    if not isinstance(method.table, CellTable):
+        return None
+    table = method.table
+    rows, columns = lookup_reads(method, poses, angles)
+    out = np.empty((poses.shape[0], angles.shape[0]))
+    _gather(table.rows, rows[:8], columns[:8], table.quantum, out[:8])  # compile outside the timing
+    calls, started = 0, time.perf_counter()
+    while True:
+        _gather(table.rows, rows, columns, table.quantum, out)
+        calls += 1
+        elapsed = time.perf_counter() - started
+        if elapsed >= min_seconds:
+            return calls * poses.shape[0] * angles.shape[0] / elapsed
+
+
 def bench_raycast(
     grid: OccupancyGrid,
     rng: np.random.Generator,
@@ -68,7 +125,8 @@ def bench_raycast(
         process, the lookup table built from scratch), ``build_peak_mb`` (how much that process's peak RSS rose
         meanwhile), ``cached_start_s`` (a construction from the lookup cache), ``memory_mb``,
         ``p99_error_cells`` and ``max_error_cells`` (against ``exact``, in cells) and ``mrays_per_s_<k>t`` per
-        thread count.
+        thread count; the lookup's row also has ``gather_mrays_per_s_<k>t``, its access pattern's memory limit
+        (:func:`gather_rays_per_second`; NaN for the lane layout).
     """
     poses = grid.sample_free_poses(num_poses, rng)
     angles = np.linspace(-FIELD_OF_VIEW_RAD / 2, FIELD_OF_VIEW_RAD / 2, BEAMS)
@@ -101,6 +159,9 @@ def bench_raycast(
             for k in threads:
                 numba.set_num_threads(min(k, max_threads))
                 row[f"mrays_per_s_{k}t"] = _rays_per_second(method, poses, angles) / 1e6
+                if isinstance(method, LookupRangeMethod):
+                    gather = gather_rays_per_second(method, poses, angles)
+                    row[f"gather_mrays_per_s_{k}t"] = math.nan if gather is None else gather / 1e6
         finally:
             numba.set_num_threads(default_threads)
         rows.append(row)
