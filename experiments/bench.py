@@ -3,7 +3,7 @@
 Measures, on ``scenarios/stata_disturbances.toml`` (the lab's 200 particles and 100 beams):
 
 1. the real-time factor of the closed loop (simulated seconds per wall second, over the loop alone), after a
-   warm-up run;
+   warm-up run, next to the simulator's own in the same configuration (driver and disturbances, no filter);
 2. the wall time of the whole ``racelab run`` command of that 60 s scenario, start-up included, in a fresh
    process;
 3. sweep throughput: the same batch of short runs (the scenario's first 15 s, without its disturbances) through 1
@@ -23,6 +23,7 @@ import textwrap
 import time
 from pathlib import Path
 
+from experiments.drive import ScenarioDrive, seed_streams
 from experiments.pool import make_executor
 from experiments.results import PROJECT_ROOT
 from experiments.runner import run_episode
@@ -39,6 +40,30 @@ def closed_loop_factor(scenario):
     run_episode(scenario, seed=0)
     record = run_episode(scenario, seed=1)
     return record.sim_s / record.wall_s
+
+
+def _drive_on_truth(scenario, sim_seed):
+    """The scenario's drive, its driver steering on the true pose even where it would steer on the estimate."""
+
+    def truth():
+        return drive.truth()
+
+    drive = ScenarioDrive(scenario, sim_seed, estimate=truth)
+    return drive
+
+
+def simulator_alone_factor(scenario):
+    """Real-time factor of the same scenario without the filter: its simulator, driver and disturbances alone
+    (steering on the true pose), after a warm-up run; what the closed loop would reach with a free filter."""
+    factor = 0.0
+    for seed in (0, 1):  # the first run warms up
+        drive = _drive_on_truth(scenario, seed_streams(seed)[0])
+        started = time.perf_counter()
+        for _ in range(drive.steps):
+            drive.step()
+        factor = scenario.duration / (time.perf_counter() - started)
+        drive.close()
+    return factor
 
 
 def run_command_seconds(map_override=None):
@@ -103,7 +128,11 @@ def main(argv=None):
     )
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     factor = closed_loop_factor(scenario)
-    print(f"closed loop: {factor:.1f}x real time")
+    alone = simulator_alone_factor(scenario)
+    print(
+        f"closed loop: {factor:.1f}x real time; the simulator alone in the same configuration (no filter, no "
+        f"recording): {alone:.1f}x; the closed loop reaches {factor / alone:.0%} of it"
+    )
     seconds = run_command_seconds(args.map)
     print(f"racelab run of the {scenario.duration:.0f} s scenario, start-up included: {seconds:.1f} s")
     one = sweep_throughput(1, args.map)
