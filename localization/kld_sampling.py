@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from localization.resampling import scaled_weights
 from localization.settings import check_settings, setting
 
 
@@ -60,6 +61,16 @@ def kld_bound(bins: int, err: float, z: float) -> float:
 _BIN_OFFSET = 1 << 20
 
 
+@numba.njit(cache=True, inline="always")
+def _bin_key(x: float, y: float, theta: float, bin_xy: float, bin_theta: float) -> int:
+    """One int64 per bin: 21 bits for each of x and y (offset to be non-negative: 2^20 bins either way of the
+    origin, 500 km at 0.5 m) and the heading bin below them."""
+    ix = np.int64(math.floor(x / bin_xy)) + _BIN_OFFSET
+    iy = np.int64(math.floor(y / bin_xy)) + _BIN_OFFSET
+    it = np.int64(math.floor((theta + math.pi) / bin_theta))
+    return (ix << 42) | (iy << 21) | it
+
+
 @numba.njit(cache=True)
 def _kld_count(
     draws: np.ndarray, bin_xy: float, bin_theta: float, err: float, z: float, min_count: int, max_count: int
@@ -67,16 +78,92 @@ def _kld_count(
     occupied = set()
     limit = min(max_count, draws.shape[0])
     for i in range(limit):
-        # One int64 per bin: 21 bits for each of x and y (offset to be non-negative: 2^20 bins either way of the
-        # origin, 500 km at 0.5 m) and the heading bin below them.
-        ix = np.int64(math.floor(draws[i, 0] / bin_xy)) + _BIN_OFFSET
-        iy = np.int64(math.floor(draws[i, 1] / bin_xy)) + _BIN_OFFSET
-        it = np.int64(math.floor((draws[i, 2] + math.pi) / bin_theta))
-        occupied.add((ix << 42) | (iy << 21) | it)
+        occupied.add(_bin_key(draws[i, 0], draws[i, 1], draws[i, 2], bin_xy, bin_theta))
         n = i + 1
         if n >= min_count and n >= kld_bound(len(occupied), err, z):
             return n
     return limit
+
+
+@numba.njit(cache=True)
+def _kld_systematic(
+    weights: np.ndarray,
+    offset: float,
+    uniforms: np.ndarray,
+    particles: np.ndarray,
+    bin_xy: float,
+    bin_theta: float,
+    err: float,
+    z: float,
+    min_count: int,
+    out: np.ndarray,
+) -> int:
+    count = out.shape[0]
+    cumulative = np.empty(weights.shape[0])
+    total = 0.0
+    last = 0
+    for i in range(weights.shape[0]):  # the running sum systematic resampling walks, so the same bits
+        total += weights[i]
+        cumulative[i] = total
+        if weights[i] > 0.0:
+            last = i
+    positions = np.arange(count)
+    occupied = set()
+    for i in range(count):
+        # A partial Fisher-Yates shuffle: position i of a uniformly random order of the count positions.
+        j = i + min(int(uniforms[i] * (count - i)), count - i - 1)
+        positions[i], positions[j] = positions[j], positions[i]
+        target = (offset + positions[i]) / count * total
+        k = min(np.searchsorted(cumulative, target, side="right"), last)
+        out[i] = k
+        occupied.add(_bin_key(particles[k, 0], particles[k, 1], particles[k, 2], bin_xy, bin_theta))
+        n = i + 1
+        if n >= min_count and n >= kld_bound(len(occupied), err, z):
+            return n
+    return count
+
+
+def kld_systematic_resample(
+    weights: np.ndarray, particles: np.ndarray, rng: np.random.Generator, config: KldConfig
+) -> np.ndarray:
+    """Systematic resampling with KLD sampling's count, at the cost of the particles kept.
+
+    The draws are the ``max_particles`` positions of one systematic resampling, taken in a uniformly random
+    order until the bound is met for the bins of the particles drawn so far: the same draws as
+    :func:`~localization.resampling.systematic` of ``max_particles``, permuted, then cut by
+    :func:`kld_sample_count`, without building the ``max_particles`` of them.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (N,)
+        Non-negative finite weights with a positive sum.
+    particles : ndarray, shape (N, 3)
+        m, m, rad.
+    rng : numpy.random.Generator
+    config : KldConfig
+
+    Returns
+    -------
+    ndarray of int64, shape (n,)
+        Indices into ``particles``, in the order drawn; ``min_particles <= n <= max_particles``.
+    """
+    scaled = scaled_weights(weights)
+    offset = rng.random()
+    uniforms = rng.random(config.max_particles)
+    out = np.empty(config.max_particles, dtype=np.int64)
+    n = _kld_systematic(
+        scaled,
+        offset,
+        uniforms,
+        np.ascontiguousarray(particles, dtype=float),
+        config.kld_bin_xy,
+        config.kld_bin_theta,
+        config.kld_err,
+        config.kld_z,
+        config.min_particles,
+        out,
+    )
+    return out[:n]
 
 
 def kld_sample_count(draws: np.ndarray, config: KldConfig) -> int:

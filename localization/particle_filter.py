@@ -41,7 +41,7 @@ import numpy as np
 from localization.config import FilterConfig
 from localization.geometry import wrap_angle
 from localization.health import LostDetector, ScanHealth, detector_says_searching
-from localization.kld_sampling import kld_sample_count
+from localization.kld_sampling import kld_sample_count, kld_systematic_resample
 from localization.map import OccupancyGrid
 from localization.motion_model import AnyMotionModel, motion_model_from_config
 from localization.pose_estimate import PoseEstimate
@@ -493,6 +493,15 @@ class ParticleFilter:
         bins, as nav2 amcl does, and the count falls back once the cloud is tight again.
         """
         kld = self.config.kld
+        if kld.kld_sampling and inject_probability == 0 and self.config.resampling.resampler == "systematic":
+            # Tracking, the common case: draw only the particles KLD keeps, not max_particles of them.
+            kept = kld_systematic_resample(self._weights, self._particles, self.rng, kld)
+            self._resampled(
+                np.take(self._particles, kept, axis=0),
+                0,
+                None,
+            )
+            return
         searching = kld.kld_sampling and inject_probability > 0 and near is None
         count = kld.max_particles if kld.kld_sampling else self.num_particles
         particles = np.take(self._particles, self._resample(self._weights, self.rng, count), axis=0)
@@ -514,9 +523,13 @@ class ParticleFilter:
             order = order[: kld_sample_count(particles[order], kld)]
             particles, guessed = particles[order], guessed[order]
             injected = int(np.count_nonzero(guessed))
+        self._resampled(particles, injected, guessed)
+
+    def _resampled(self, particles: np.ndarray, injected: int, guessed: np.ndarray | None) -> None:
+        """Take the resampled ``particles`` ``(n, 3)``, ``injected`` of them (``guessed``, ``(n,)`` bool) guesses."""
         n = len(particles)
         self._belief = None
-        if 0 < injected < n:
+        if 0 < injected < n and guessed is not None:
             # Until a scan has weighed them, random particles are guesses, not belief: keep them out of the
             # estimate, its covariance and the convergence, which they would drag across the map.
             self._belief = np.where(guessed, 0.0, 1.0 / (n - injected))

@@ -23,7 +23,7 @@ import numpy.typing as npt
 from localization.settings import check_settings, setting
 
 
-def _scaled(weights: npt.ArrayLike) -> np.ndarray:
+def scaled_weights(weights: npt.ArrayLike) -> np.ndarray:
     """The weights as float64 divided by the largest, after checking them.
 
     Raises
@@ -47,7 +47,7 @@ def _scaled(weights: npt.ArrayLike) -> np.ndarray:
 
 def _cumulative(weights: npt.ArrayLike) -> tuple[np.ndarray, int]:
     """Normalised cumulative weights (exactly 1 from the last positive weight on) and that last index."""
-    w = _scaled(weights)
+    w = scaled_weights(weights)
     cumulative = np.cumsum(w)
     last = int(np.flatnonzero(w)[-1])
     # x / x == 1 exactly, so every entry from the last positive weight on is exactly 1.
@@ -116,7 +116,7 @@ def systematic(weights: npt.ArrayLike, rng: np.random.Generator, count: int | No
     ValueError
         On empty, negative, NaN or infinite weights, weights summing to zero, or a bad ``count``.
     """
-    scaled = _scaled(weights)
+    scaled = scaled_weights(weights)
     n = _count(scaled, count)
     positions = (rng.random() + np.arange(n)) / n
     return _select_sorted(scaled, positions)
@@ -144,7 +144,7 @@ def stratified(weights: npt.ArrayLike, rng: np.random.Generator, count: int | No
     ValueError
         On empty, negative, NaN or infinite weights, weights summing to zero, or a bad ``count``.
     """
-    scaled = _scaled(weights)
+    scaled = scaled_weights(weights)
     n = _count(scaled, count)
     positions = (rng.random(n) + np.arange(n)) / n
     return _select_sorted(scaled, positions)
@@ -216,6 +216,6 @@ def effective_sample_size(weights: npt.ArrayLike) -> float:
     ValueError
         On empty, negative, NaN or infinite weights, or weights summing to zero.
     """
-    w = _scaled(weights)
+    w = scaled_weights(weights)
     w /= w.sum()
     return float(1.0 / np.sum(w * w))

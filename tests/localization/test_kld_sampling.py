@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from localization.kld_sampling import KldConfig, kld_bound, kld_sample_count
+from localization.kld_sampling import KldConfig, kld_bound, kld_sample_count, kld_systematic_resample
+from localization.resampling import systematic
 
 
 def test_the_bound_matches_a_hand_computation():
@@ -46,3 +47,23 @@ def test_the_count_is_the_first_that_meets_the_bound_of_its_own_bins():
 def test_min_above_max_is_refused():
     with pytest.raises(ValueError, match="min_particles <= max_particles"):
         KldConfig(min_particles=600, max_particles=500)
+
+
+def test_the_fused_draw_is_systematic_resampling_in_random_order_cut_by_the_bound():
+    rng = np.random.default_rng(4)
+    particles = np.column_stack([rng.normal(0, 3.0, 300), rng.normal(0, 3.0, 300), rng.uniform(-3, 3, 300)])
+    weights = rng.random(300) ** 4
+    # With min = max, every position is drawn: the same indices as systematic resampling with the same offset.
+    full = KldConfig(min_particles=1000, max_particles=1000)
+    drawn = kld_systematic_resample(weights, particles, np.random.default_rng(9), full)
+    expected = systematic(weights, np.random.default_rng(9), 1000)
+    np.testing.assert_array_equal(np.sort(drawn), expected)
+    assert not np.array_equal(drawn, expected)  # in random order, not sorted
+    # Cut by the bound: the count is kld_sample_count's on the same sequence of draws.
+    config = KldConfig(min_particles=50, max_particles=1000)
+    particles = particles / 10.0  # a tighter cloud, whose bins need fewer than 1000
+    drawn = kld_systematic_resample(weights, particles, np.random.default_rng(9), full)
+    kept = kld_systematic_resample(weights, particles, np.random.default_rng(9), config)
+    assert 50 <= kept.size < 1000
+    assert kept.size == kld_sample_count(particles[drawn], config)
+    np.testing.assert_array_equal(kept, drawn[: kept.size])  # the same offset and order: a prefix of the full draw

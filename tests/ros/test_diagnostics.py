@@ -71,7 +71,8 @@ def test_a_tracking_filter_publishes_each_scans_health_and_ok_then_warn_once_the
     # says so.
     stale = wait_for_status(harness, DiagnosticStatus.WARN, after=len(harness.statuses()))
     assert stale is not None and stale.message.startswith("no scan used for")
-    assert float({kv.key: kv.value for kv in stale.values}["seconds since last scan"]) > NO_SCAN_WARNING_S
+    # The value is printed to 0.01 s: just past the limit reads as the limit itself.
+    assert float({kv.key: kv.value for kv in stale.values}["seconds since last scan"]) >= NO_SCAN_WARNING_S
 
 
 def test_a_lost_filter_is_an_error_at_once_and_publishes_an_inflated_covariance(harness, grid):

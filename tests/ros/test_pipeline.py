@@ -101,7 +101,9 @@ def test_tf_in_the_labs_mode_places_the_particle_filter_frame_at_the_estimate(ha
 
 def test_tf_in_the_nav2_mode_is_map_to_odom_and_composes_with_the_odometry_to_the_estimate(harness, grid):
     pf = harness.start_filter(**FAST, publish_tf="odom", particle_filter_frame="base_link", transform_tolerance=0.2)
-    harness.initialize(pf, START)
+    # A tight start: this is about the transforms. From RViz's spread, 200 particles settle along the hallway
+    # wrongly in a few seeds of 40 (the convergence test covers that start).
+    harness.initialize(pf, START, covariance=np.diag([0.05**2, 0.05**2, 0.05**2]))
     car = car_on(grid)
     _, estimates = harness.drive(car, duration=1.0)
     transform, pose = pf.latest_transform, harness.poses[-1]
