@@ -496,11 +496,7 @@ class ParticleFilter:
         if kld.kld_sampling and inject_probability == 0 and self.config.resampling.resampler == "systematic":
             # Tracking, the common case: draw only the particles KLD keeps, not max_particles of them.
             kept = kld_systematic_resample(self._weights, self._particles, self.rng, kld)
-            self._resampled(
-                np.take(self._particles, kept, axis=0),
-                0,
-                None,
-            )
+            self._resampled(np.take(self._particles, kept, axis=0), injected=0, guessed=None)
             return
         searching = kld.kld_sampling and inject_probability > 0 and near is None
         count = kld.max_particles if kld.kld_sampling else self.num_particles
