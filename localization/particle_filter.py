@@ -534,6 +534,12 @@ class ParticleFilter:
         self._weights = np.full(n, 1.0 / n)
         self._weights_uniform = True
 
+    def _scored_candidates(self, count: int, ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``count`` uniform poses over free space ``(count, 3)`` and their log-likelihood on the scan ``(count,)``
+        (``-inf`` where it is not a number)."""
+        candidates = self.grid.sample_free_poses(count, self.rng)
+        return candidates, np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
+
     def _fits_better_elsewhere(self, log_likelihood: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> bool:
         """Whether one of ``recovery_candidates`` x N poses drawn over free space explains the scan (``ranges``
         ``(B,)`` m at ``angles`` ``(B,)`` rad) better than every particle does (``log_likelihood`` ``(N,)``), by
@@ -541,8 +547,7 @@ class ParticleFilter:
         per_particle = self.config.recovery_candidates
         if per_particle == 1 or ranges.size == 0:
             return False
-        candidates = self.grid.sample_free_poses(per_particle * self.num_particles, self.rng)
-        scores = np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
+        _, scores = self._scored_candidates(per_particle * self.num_particles, ranges, angles)
         best_particle = np.max(np.nan_to_num(log_likelihood, nan=-np.inf))
         return bool(np.max(scores) - best_particle > self.config.recovery_margin * ranges.size)
 
@@ -552,8 +557,7 @@ class ParticleFilter:
         per_guess = self.config.recovery_candidates
         if per_guess == 1:
             return self.grid.sample_free_poses(count, self.rng)
-        candidates = self.grid.sample_free_poses(count * per_guess, self.rng)
-        log_likelihood = np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
+        candidates, log_likelihood = self._scored_candidates(count * per_guess, ranges, angles)
         best = float(np.max(log_likelihood))
         if not math.isfinite(best):
             return candidates[:count]
