@@ -11,6 +11,7 @@ its particles can be, so the scan weighs them where the bumper touches the wall,
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numba
 import numpy as np
@@ -61,10 +62,10 @@ def _stop_at_walls(
     cos_yaw: float,
     sin_yaw: float,
     inv_res: float,
-    stopped: np.ndarray,
-) -> None:
+) -> int:
+    """Undo, in place, the moves in ``moved`` that end in a wall; returns how many particles were stopped."""
+    stopped = 0
     for i in numba.prange(moved.shape[0]):
-        stopped[i] = False
         x0, y0, t0 = previous[i, 0], previous[i, 1], previous[i, 2]
         if not _pose_blocked(
             blocked, moved[i, 0], moved[i, 1], moved[i, 2], offsets, origin, cos_yaw, sin_yaw, inv_res
@@ -72,11 +73,21 @@ def _stop_at_walls(
             continue
         if _pose_blocked(blocked, x0, y0, t0, offsets, origin, cos_yaw, sin_yaw, inv_res):
             continue  # it started in a wall (an initial guess, a rebuilt map): nothing to stop it at
-        stopped[i] = True
+        stopped += 1
         if _pose_blocked(blocked, x0, y0, moved[i, 2], offsets, origin, cos_yaw, sin_yaw, inv_res):
             moved[i, 2] = t0
         moved[i, 0] = x0
         moved[i, 1] = y0
+    return stopped
+
+
+@lru_cache(maxsize=16)
+def _offsets(offsets_m: tuple[float, ...]) -> np.ndarray:
+    """The distinct points to check, base_link (0) among them, sorted: read-only, built once per ``offsets_m``
+    (``np.unique`` costs nearly as much as the kernel itself for the lab's 200 particles)."""
+    offsets = np.unique(np.array([0.0, *offsets_m], dtype=float))
+    offsets.setflags(write=False)
+    return offsets
 
 
 def stop_at_walls(previous: np.ndarray, moved: np.ndarray, grid: OccupancyGrid, offsets_m: tuple[float, ...]) -> int:
@@ -100,17 +111,13 @@ def stop_at_walls(previous: np.ndarray, moved: np.ndarray, grid: OccupancyGrid, 
         How many particles were stopped. A particle that was already blocked before the move (placed in a wall)
         moves freely, so that it can leave.
     """
-    stopped = np.empty(moved.shape[0], dtype=np.bool_)
-    offsets = np.unique(np.array([0.0, *offsets_m], dtype=float))
-    _stop_at_walls(
+    return _stop_at_walls(
         previous,
         moved,
         np.ascontiguousarray(grid.blocked),
-        offsets,
+        _offsets(tuple(offsets_m)),
         grid.origin,
         grid.cos_yaw,
         grid.sin_yaw,
         1.0 / grid.resolution,
-        stopped,
     )
-    return int(np.count_nonzero(stopped))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from conftest import box_room
 
-from localization.wall_contact import stop_at_walls
+from localization.wall_contact import _offsets, stop_at_walls
 
 # The 10 m box room's free interior spans [-5, 5] m on both axes.
 
@@ -62,3 +62,18 @@ def test_the_front_and_the_back_of_the_body_must_stay_in_free_space():
     after = moved(previous, [[0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [-0.1, 0.0, 0.0]])  # the last one reverses
     assert stop_at_walls(previous, after, grid, (0.275, 0.45, -0.13)) == 2
     np.testing.assert_allclose(after, [[4.5, 0.0, 0.0], [4.4, 0.0, 0.0], [-4.8, 0.0, 0.0]])
+
+
+def test_the_points_are_built_once_per_offsets_and_any_sequence_of_offsets_is_taken():
+    points = _offsets((0.45, 0.275, 0.45, -0.13))
+    np.testing.assert_array_equal(points, [-0.13, 0.0, 0.275, 0.45])  # base_link added, sorted, once each
+    assert not points.flags.writeable and _offsets((0.45, 0.275, 0.45, -0.13)) is points
+    grid = box_room()
+    previous = np.array([[4.4, 0.0, 0.0], [4.4, 0.0, 0.0], [-4.8, 0.0, 0.0]])
+    step = [[0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [-0.1, 0.0, 0.0]]
+    from_tuple, from_list = moved(previous, step), moved(previous, step)
+    assert stop_at_walls(previous, from_tuple, grid, (0.45, -0.13)) == 2
+    assert stop_at_walls(previous, from_list, grid, [0.45, -0.13]) == 2
+    np.testing.assert_array_equal(from_list, from_tuple)
+    count = stop_at_walls(np.zeros((0, 3)), np.zeros((0, 3)), grid, (0.45,))
+    assert type(count) is int and count == 0
