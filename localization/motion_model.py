@@ -31,11 +31,25 @@ MIN_TRANSLATION_M = 1e-6
 _NO_NORMALS = np.zeros((1, 3))  # stands in for the draws when a model runs deterministic
 
 
+@numba.njit(cache=True)
+def _sigma(odometry: np.ndarray, noise: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """:meth:`MotionModel.sigma`: ``|odometry| * noise + floor``, per dimension."""
+    return np.abs(odometry) * noise + floor
+
+
 @numba.njit(cache=True, parallel=True)
 def _move(
-    particles: np.ndarray, odometry: np.ndarray, sigma: np.ndarray, normals: np.ndarray, noisy: bool, out: np.ndarray
+    particles: np.ndarray,
+    odometry: np.ndarray,
+    noise: np.ndarray,
+    floor: np.ndarray,
+    normals: np.ndarray,
+    noisy: bool,
+    out: np.ndarray,
 ) -> None:
-    """``out[i] = particles[i] (+) (odometry + sigma * normals[i])`` (no noise unless ``noisy``), heading wrapped."""
+    """``out[i] = particles[i] (+) (odometry + sigma * normals[i])`` (no noise unless ``noisy``), heading wrapped,
+    with ``sigma = _sigma(odometry, noise, floor)``: computed here, it costs less than a call from Python."""
+    sigma = _sigma(odometry, noise, floor)
     for i in numba.prange(particles.shape[0]):
         dx, dy, dtheta = odometry[0], odometry[1], odometry[2]
         if noisy:
@@ -213,10 +227,7 @@ class MotionModel:
         ndarray, shape (3,)
             ``|d_i| k_i + floor_i``: metres, metres, radians.
         """
-        return self._sigma(_check_odometry(odometry))
-
-    def _sigma(self, odometry: np.ndarray) -> np.ndarray:
-        return np.abs(odometry) * self._noise_array + self._floor_array
+        return _sigma(_check_odometry(odometry), self._noise_array, self._floor_array)
 
     def evaluate(self, particles: npt.ArrayLike, odometry: npt.ArrayLike) -> np.ndarray:
         """Move the particles by one odometry step, with noise unless ``deterministic``.
@@ -241,10 +252,9 @@ class MotionModel:
         particles = _check_particles(particles)
         odometry = _check_odometry(odometry)
         noisy = not self.deterministic
-        sigma = self._sigma(odometry)
         normals = self.rng.standard_normal(particles.shape) if noisy else _NO_NORMALS
         moved = np.empty_like(particles)
-        _move(particles, odometry, sigma, normals, noisy, moved)
+        _move(particles, odometry, self._noise_array, self._floor_array, normals, noisy, moved)
         return moved
 
 
@@ -337,6 +347,39 @@ class OdometryMotionModel:
             rot1 = math.atan2(dy, dx)
         return rot1, trans, wrap_angle(dtheta - rot1)
 
+    def _part_stds(self, rot1: float, trans: float, rot2: float) -> np.ndarray:
+        """The standard deviations of the noise on ``(rot1, trans, rot2)``: rad, m, rad."""
+        a1, a2, a3, a4 = self._alphas
+        return np.sqrt(
+            [
+                a1 * rot1**2 + a2 * trans**2,
+                a3 * trans**2 + a4 * rot1**2 + a4 * rot2**2,
+                a1 * rot2**2 + a2 * trans**2,
+            ]
+        )
+
+    def sigma(self, odometry: npt.ArrayLike) -> np.ndarray:
+        """Standard deviation of the noise for one odometry step in the body frame, to first order.
+
+        The translation's noise lies along the direction of travel (``rot1`` from the heading), the first
+        rotation's across it (``trans`` times its angle), and the heading takes both rotations'.
+
+        Parameters
+        ----------
+        odometry : ndarray, shape (3,)
+            ``[dx, dy, dtheta]``, metres and radians.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Metres, metres, radians.
+        """
+        rot1, trans, rot2 = self.decompose(odometry)
+        s_rot1, s_trans, s_rot2 = self._part_stds(rot1, trans, rot2)
+        along, across = s_trans**2, (trans * s_rot1) ** 2
+        c, s = math.cos(rot1), math.sin(rot1)
+        return np.sqrt([c * c * along + s * s * across, s * s * along + c * c * across, s_rot1**2 + s_rot2**2])
+
     def evaluate(self, particles: npt.ArrayLike, odometry: npt.ArrayLike) -> np.ndarray:
         """Move the particles by one odometry step; the contract of :meth:`MotionModel.evaluate`."""
         particles = _check_particles(particles)
@@ -347,15 +390,7 @@ class OdometryMotionModel:
             trans_hat = np.full(n, trans)
             rot2_hat = np.full(n, rot2)
         else:
-            a1, a2, a3, a4 = self._alphas
-            std = np.sqrt(
-                [
-                    a1 * rot1**2 + a2 * trans**2,
-                    a3 * trans**2 + a4 * rot1**2 + a4 * rot2**2,
-                    a1 * rot2**2 + a2 * trans**2,
-                ]
-            )
-            noise = self.rng.standard_normal((n, 3)) * std
+            noise = self.rng.standard_normal((n, 3)) * self._part_stds(rot1, trans, rot2)
             rot1_hat = rot1 - noise[:, 0]
             trans_hat = trans - noise[:, 1]
             rot2_hat = rot2 - noise[:, 2]

@@ -97,6 +97,21 @@ def test_noise_statistics_in_the_body_frame():
     assert np.all(np.abs(correlation[np.triu_indices(3, 1)]) < 4 / np.sqrt(N_SAMPLES))
 
 
+def test_noisy_move_composes_the_generator_draws_scaled_by_sigma():
+    noise, floor = (0.2, 0.5, 0.3), (0.01, 0.02, 0.005)
+    particles = random_particles(np.random.default_rng(4), 500)
+    for odometry in ([0.4, -0.1, 0.3], [-0.02, 0.0, 0.0], [0.0, 0.0, 0.0]):
+        odometry = np.array(odometry)
+        model = MotionModel(noise=noise, noise_floor=floor, rng=np.random.default_rng(9))
+        sigma = model.sigma(odometry)
+        np.testing.assert_array_equal(sigma, np.abs(odometry) * noise + floor)  # the same bits as numpy's
+        noisy = odometry + sigma * np.random.default_rng(9).standard_normal((500, 3))  # each particle's d'
+        expected = lab_formula(particles, noisy.T)
+        moved = model.evaluate(particles, odometry)
+        np.testing.assert_allclose(moved[:, :2], expected[:, :2], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(wrap_angle(moved[:, 2] - expected[:, 2]), 0.0, atol=1e-12)
+
+
 def test_a_car_at_rest_diffuses_by_the_floor_alone():
     floor = (0.01, 0.02, 0.005)
     model = MotionModel(noise=(0.5, 0.5, 0.5), noise_floor=floor, rng=np.random.default_rng(7))
@@ -243,3 +258,13 @@ def test_odometry_model_noise_statistics_follow_the_book():
     correlation = np.corrcoef(np.vstack([rot1_hat, trans_hat, rot2_hat]))
     assert np.all(np.abs(correlation[np.triu_indices(3, 1)]) < 4 / np.sqrt(N_SAMPLES))
     assert model.alphas == alphas
+
+
+@pytest.mark.parametrize("odometry", [(0.3, 0.0, 0.0), (0.2, 0.05, 0.1), (-0.25, 0.0, -0.05)])
+def test_the_odometry_models_sigma_is_the_spread_of_its_moves_in_the_body_frame(odometry):
+    # Small noise, so the first-order spread holds. The sample std of 20000 draws has a standard error of 0.5 %; the
+    # rest of the tolerance is for the first-order approximation.
+    model = OdometryMotionModel(alphas=(0.01, 0.01, 0.01, 0.01), rng=np.random.default_rng(5))
+    moved = model.evaluate(np.zeros((20000, 3)), odometry)
+    spread = np.std(moved - np.mean(moved, axis=0), axis=0)
+    np.testing.assert_allclose(spread, model.sigma(odometry), rtol=0.03)
