@@ -23,6 +23,7 @@ from localization.health import HealthConfig
 from localization.kld_sampling import KldConfig
 from localization.motion_model import MotionConfig
 from localization.resampling import ResamplingConfig
+from localization.scan_motion import ScanMotionConfig
 from localization.sensor_model import SensorConfig
 from localization.settings import check_settings, described, is_setting, setting
 
@@ -46,6 +47,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "recovery": "off",
         "walls_stop_particles": False,
         "kld_sampling": False,
+        "scan_matching": False,
         **{name: None for name in FILTER_MODEL_DEFAULTS},
     },
 }
@@ -53,7 +55,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 settings (None: the model's own default). ``rss_lab`` is the RSS lab's filter as the handout gives it: 200
 particles, 100 beams, the 4-part beam model with sigma_hit 8 px, the proportional motion model with its noise,
 and none of the robustness of this package's defaults (no recovery, walls do not stop particles, a fixed particle
-count)."""
+count, no scan matching)."""
 
 GROUPS = {
     "sensor": SensorConfig,
@@ -61,6 +63,7 @@ GROUPS = {
     "resampling": ResamplingConfig,
     "health": HealthConfig,
     "kld": KldConfig,
+    "scan_motion": ScanMotionConfig,
 }
 """The nested configs of :class:`FilterConfig`, by attribute name."""
 
@@ -147,6 +150,7 @@ class FilterConfig:
     resampling: ResamplingConfig = field(default_factory=ResamplingConfig)
     health: HealthConfig = field(default_factory=HealthConfig)
     kld: KldConfig = field(default_factory=KldConfig)
+    scan_motion: ScanMotionConfig = field(default_factory=ScanMotionConfig)
 
     def __post_init__(self) -> None:
         check_settings(self)

@@ -34,6 +34,7 @@ from localization.map import OccupancyGrid
 from localization.odometry import DEFAULT_MAX_DT, TwistIntegrator
 from localization.particle_filter import ParticleFilter
 from localization.pose_estimate import PoseEstimate
+from localization.scan_motion import ScanMotion
 
 SCAN_GAP_WARNING_S = 1.0
 """A scan arriving this long after the previous one is used, with a warning (dropped messages, a paused source)."""
@@ -157,6 +158,9 @@ class Localizer:
         self._latest: PoseEstimate | None = None
         self._checked_angles: np.ndarray | None = None
         self._beam_geometry: tuple[int, float, float] | None = None  # (count, first, last) of the latest scan
+        self._scan_motion = (
+            ScanMotion(self.config.scan_motion, self.config.sensor) if self.config.scan_motion.scan_matching else None
+        )
         if grid is not None:
             self._filter = ParticleFilter(grid, rng=self.rng, config=self.config)
 
@@ -307,6 +311,10 @@ class Localizer:
             pf.predict(odometry)
         except ValueError as exc:  # a twist so large that its displacement is not finite
             self._warn(stamp_ns, "odometry", f"ignored a motion update: {exc}")
+            return
+        if self._scan_motion is not None:
+            stopped = pf.last_stopped if pf.config.walls_stop_particles else 0
+            self._scan_motion.add_odometry(odometry, pf.motion_model.sigma(odometry), 1.0 - stopped / pf.num_particles)
 
     def on_scan(self, stamp_ns: int, ranges: Any, angles: Any) -> PoseEstimate | None:
         """Carry the particles to the scan's stamp, weigh them by the scan and resample.
@@ -352,6 +360,10 @@ class Localizer:
             ahead = self._twists.advance(stamp_ns / 1e9)
             if ahead.odometry is not None:
                 self._predict(pf, stamp_ns, ahead.odometry)
+            if self._scan_motion is not None:
+                correction = self._scan_motion.correction(stamp_ns / 1e9, ranges, angles)
+                if correction is not None:
+                    pf.predict(correction)
             pf.weigh(ranges, angles, stamp_ns / 1e9)
             estimate = pf.pose_estimate(stamp_ns)
             if not estimate.is_finite():

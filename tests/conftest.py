@@ -23,6 +23,43 @@ def box_room(inner_m=10.0, resolution=0.05, wall_cells=1, origin_yaw=0.0):
     return OccupancyGrid(occupied, np.ones_like(occupied), resolution, origin, name="box_room")
 
 
+# Rooms drawn with exact segments, for the scan matcher. An L-shaped room with a pillar: enough corners to fix all
+# three degrees of freedom.
+ROOM = [
+    ((-4.0, -3.0), (6.0, -3.0)),
+    ((6.0, -3.0), (6.0, 1.0)),
+    ((6.0, 1.0), (2.0, 1.0)),
+    ((2.0, 1.0), (2.0, 5.0)),
+    ((2.0, 5.0), (-4.0, 5.0)),
+    ((-4.0, 5.0), (-4.0, -3.0)),
+    ((-1.0, 0.5), (-0.5, 0.5)),
+    ((-0.5, 0.5), (-0.5, 1.0)),
+    ((-0.5, 1.0), (-1.0, 1.0)),
+    ((-1.0, 1.0), (-1.0, 0.5)),
+]
+# Two parallel walls, 2 m apart and 200 m long: nothing along the hallway to see.
+HALLWAY = [((-100.0, -1.0), (100.0, -1.0)), ((-100.0, 1.0), (100.0, 1.0))]
+
+
+def segment_scan(segments, pose, angles, noise_m=0.0, rng=None):
+    """Exact ranges (m) of beams at ``angles`` (rad) from a lidar at ``pose`` to the nearest of ``segments``
+    (``((ax, ay), (bx, by))`` in metres), inf where a beam hits none; plus Gaussian noise of ``noise_m``."""
+    x, y, theta = pose
+    ranges = np.full(len(angles), np.inf)
+    dx, dy = np.cos(theta + angles), np.sin(theta + angles)
+    for (ax, ay), (bx, by) in segments:
+        ex, ey = bx - ax, by - ay
+        denominator = dx * ey - dy * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((ax - x) * ey - (ay - y) * ex) / denominator  # along the beam
+            u = ((ax - x) * dy - (ay - y) * dx) / denominator  # along the segment
+        hit = (t > 0) & (u >= 0) & (u <= 1)
+        ranges = np.where(hit & (t < ranges), t, ranges)
+    if noise_m:
+        ranges = ranges + rng.normal(0.0, noise_m, len(ranges))
+    return ranges
+
+
 @pytest.fixture(scope="session")
 def stata_map():
     """The Stata basement map from ``$RACELAB_MAP_PATH`` (the CI script points it at ../shared/maps)."""

@@ -49,6 +49,7 @@ def test_defaults_are_the_lab_numbers_except_the_measured_ones():
             recovery="off",
             walls_stop_particles=False,
             kld_sampling=False,
+            scan_matching=False,
             **{k: config.value(k) for k in FILTER_MODEL_DEFAULTS},
         )
         == config

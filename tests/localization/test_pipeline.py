@@ -326,3 +326,18 @@ def test_asking_for_more_beams_than_the_scan_has_warns_once_and_scores_each_beam
         "num_beams_per_particle = 2000, but the scan has only 1081 beams in scan_field_of_view: "
         "scoring each of those 1081 once"
     )
+
+
+@pytest.mark.parametrize(("scan_matching", "expected_x_m"), [(True, 0.0), (False, 2.0)])
+def test_scan_matching_holds_a_car_whose_wheels_spin_where_it_stands(room, scan_matching, expected_x_m):
+    # The wheels report 1 m/s for 2 s; every scan is taken from the origin. The particles all move exactly with the
+    # odometry (deterministic), so only the scan matching can tell them the car did not move.
+    localizer = still_localizer(room, scan_matching=scan_matching, recovery="off")
+    scan = true_scan(room, [0.0, 0.0, 0.0])
+    for step in range(101):
+        localizer.on_odometry(step * 20 * MS, 1.0, 0.0, 0.0)
+        if step % 2 == 1:
+            estimate = localizer.on_scan(step * 20 * MS + 5 * MS, scan, ANGLES)
+    # With it, the estimate is pulled back every 0.1 s keyframe: at most about one period of odometry ahead.
+    assert estimate.mean[0] == pytest.approx(expected_x_m, abs=0.11)
+    assert localizer.warnings == []

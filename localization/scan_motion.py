@@ -1,0 +1,224 @@
+"""Motion from the scans where the wheel odometry contradicts them.
+
+The VESC counts wheel turns: a car that skids on a wet floor, slides wide through a turn or spins its wheels against
+a wall moves otherwise than its odometry says, and a particle filter that moves its particles by the odometry alone
+carries the whole cloud off with it. :class:`ScanMotion` matches each scan against a keyframe, the scan of about
+``scan_matching_period`` earlier (:func:`~localization.scan_matching.match_scans`, started from the odometry's
+motion between the two), and compares the two motions over that interval, in base_link:
+
+- the odometry's, with the spread of the filter's motion model summed over its steps (the spread the particles
+  were given, so the most they can follow);
+- the scans', with its information matrix over ``scan_matching_sigma ** 2``, which is near 0 in a direction the
+  scans cannot see (along a bare hallway).
+
+When the squared Mahalanobis distance between them, ``D = d^T (S_scan + S_odometry)^-1 d``, is above
+``scan_matching_gate``, the odometry is contradicted: its spread was wrong, and it is widened until the two motions
+are one standard deviation apart (``S_odometry * D``). The particles are then moved on by the difference between the
+odometry's motion and the two motions fused by their information, ``(H_scan + H'_odometry)^-1 (H_scan m_scan +
+H'_odometry m_odometry)``: to the scans' motion in the directions the scans fix, and to the odometry's in the others.
+Otherwise nothing changes, so that on a good floor the filter is exactly the odometry-driven one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from localization.geometry import compose, inverse, wrap_angle
+from localization.scan_matching import match_scans, scan_points
+from localization.sensor_model import SensorConfig
+from localization.settings import check_settings, setting
+
+ODOMETRY_STD_FLOOR = (1e-3, 1e-3, 1e-3)
+"""Smallest spread (m, m, rad) taken for the odometry's motion over a keyframe interval, so that a noiseless
+(``deterministic``) motion model still has a finite information."""
+
+MAX_KEYFRAME_AGE_S = 1.0
+"""A keyframe older than this is replaced rather than matched: the odometry guess is too far off to start from."""
+
+
+@dataclass(frozen=True)
+class ScanMotionConfig:
+    """Scan-to-scan matching against the wheel odometry."""
+
+    scan_matching: bool = setting(
+        True,
+        "where scan-to-scan matching contradicts the wheel odometry beyond the motion model's spread, the particles "
+        "follow the scans' motion in the directions the scans fix",
+    )
+    scan_matching_period: float = setting(
+        0.1, "each scan is matched against the keyframe of at least this long before", "s", minimum=0.0
+    )
+    scan_matching_beams: int = setting(
+        270, "beams of each scan matched, spread evenly over the scan (all of them when it has fewer)", minimum=3
+    )
+    scan_matching_sigma: float = setting(
+        0.015,
+        "spread of one point's distance to the matched surface, for the match's information",
+        "m",
+        above=0.0,
+    )
+    scan_matching_gate: float = setting(
+        16.0,
+        "the odometry is contradicted when the squared Mahalanobis distance between the two motions is above this",
+        minimum=0.0,
+    )
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+@dataclass
+class _Keyframe:
+    stamp_s: float
+    ranges: np.ndarray  # the matched beams' ranges, map metres, NaN without a return
+    angles: np.ndarray  # their bearings, radians
+
+
+def _lidar_to_base_jacobian_inverse(offset_m: float, turn_rad: float) -> np.ndarray:
+    """``J^-1`` of the base_link motion ``T (+) L (+) T^-1`` with respect to the lidar motion ``L``, for the lidar
+    ``offset_m`` ahead of base_link and a motion that turns by ``turn_rad``."""
+    return np.array(
+        [[1.0, 0.0, -offset_m * math.sin(turn_rad)], [0.0, 1.0, offset_m * math.cos(turn_rad)], [0.0, 0.0, 1.0]]
+    )
+
+
+class ScanMotion:
+    """Keeps the keyframe and the odometry since it, and says when and how the particles must be moved on.
+
+    Parameters
+    ----------
+    config : ScanMotionConfig
+    sensor : SensorConfig
+        The lidar's range limits, mount (``lidar_offset_x``) and map scale.
+    """
+
+    def __init__(self, config: ScanMotionConfig, sensor: SensorConfig) -> None:
+        self.config = config
+        self._sensor = sensor
+        self._lidar = np.array([sensor.lidar_offset_x, 0.0, 0.0])
+        self._lidar_inverse = inverse(self._lidar)
+        self._keyframe: _Keyframe | None = None
+        # The odometry since the keyframe, in its frame (m, m, rad; the heading unwrapped), the motion the particles
+        # made of it (walls permitting), and the spread of the odometry's: xx, xy, yy in m^2 and the turn's in rad^2.
+        self._odometry = self._applied = (0.0, 0.0, 0.0)
+        self._covariance = (0.0, 0.0, 0.0)
+        self._turn_variance = 0.0
+
+    def reset(self) -> None:
+        """Forget the keyframe (a new map, an initial pose, a jump of the clock)."""
+        self._keyframe = None
+        self._restart_odometry()
+
+    def _restart_odometry(self) -> None:
+        self._odometry = self._applied = (0.0, 0.0, 0.0)
+        self._covariance = (0.0, 0.0, 0.0)
+        self._turn_variance = 0.0
+
+    def add_odometry(self, step: np.ndarray, sigma: np.ndarray, moved_share: float = 1.0) -> None:
+        """Count one motion update the particles were given.
+
+        Parameters
+        ----------
+        step : ndarray, shape (3,)
+            ``[dx, dy, dtheta]`` in the body frame before the step, m and rad.
+        sigma : ndarray, shape (3,)
+            The motion model's noise spread for it in that frame, m, m and rad.
+        moved_share : float, optional
+            The share of the particles that made the step (walls stop the others): the cloud moved by about
+            ``moved_share * step``, and the correction is counted from there, so that a car pinned against a wall,
+            whose particles the wall already holds, is not moved back from it.
+        """
+        if self._keyframe is None:
+            return
+        x, y, theta = self._odometry
+        c, s = math.cos(theta), math.sin(theta)
+        sx, sy = sigma[0] ** 2, sigma[1] ** 2
+        xx, xy, yy = self._covariance
+        self._covariance = (xx + c * c * sx + s * s * sy, xy + c * s * (sx - sy), yy + s * s * sx + c * c * sy)
+        self._turn_variance += sigma[2] ** 2
+        dx, dy, dtheta = float(step[0]), float(step[1]), float(step[2])
+        self._odometry = (x + c * dx - s * dy, y + s * dx + c * dy, theta + dtheta)
+        x, y, theta = self._applied
+        c, s = math.cos(theta), math.sin(theta)
+        dx, dy, dtheta = moved_share * dx, moved_share * dy, moved_share * dtheta
+        self._applied = (x + c * dx - s * dy, y + s * dx + c * dy, theta + dtheta)
+
+    def correction(self, stamp_s: float, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray | None:
+        """The motion to add to every particle for a new scan, in its body frame, or None.
+
+        Parameters
+        ----------
+        stamp_s : float
+            The scan's stamp, s; the particles have been carried to it.
+        ranges, angles : ndarray, shape (M,)
+            The full scan, lidar metres and radians.
+
+        Returns
+        -------
+        ndarray, shape (3,) or None
+            ``[dx, dy, dtheta]`` (m, m, rad) when the scan was matched against the keyframe and contradicts the
+            odometry since it; None otherwise (no keyframe yet, too soon, no match, or agreement).
+        """
+        config = self.config
+        keyframe = self._keyframe
+        age_s = math.inf if keyframe is None else stamp_s - keyframe.stamp_s
+        if 0.0 <= age_s < config.scan_matching_period:
+            return None
+        stride = max(1, len(ranges) // config.scan_matching_beams)
+        sensor = self._sensor
+        scan = _Keyframe(
+            stamp_s,
+            scan_points(ranges[::stride], sensor.range_min, sensor.max_range, sensor.lidar_scale_to_map_scale),
+            np.asarray(angles[::stride], dtype=float),
+        )
+        odometry = np.array([*self._odometry[:2], wrap_angle(self._odometry[2])])
+        applied = np.array([*self._applied[:2], wrap_angle(self._applied[2])])
+        information = self._odometry_information()
+        self._keyframe = scan
+        self._restart_odometry()
+        if keyframe is None or not 0.0 <= age_s <= MAX_KEYFRAME_AGE_S:
+            return None  # the first keyframe, or one from before a jump of the clock
+        if not np.array_equal(keyframe.angles, scan.angles):
+            return None  # a new scan geometry
+        lidar_guess = compose(compose(self._lidar_inverse, odometry), self._lidar)
+        match = match_scans(keyframe.ranges, scan.ranges, scan.angles, lidar_guess)
+        if not match.converged:
+            return None
+        fused = self._fused_motion(odometry, match.motion, match.information, information)
+        return None if fused is None else compose(inverse(applied), fused)
+
+    def _odometry_information(self) -> np.ndarray:
+        """The inverse of the odometry's covariance since the keyframe (x, y, theta), with the spread's floor."""
+        fx, fy, ft = np.square(ODOMETRY_STD_FLOOR)
+        xx, xy, yy = self._covariance
+        covariance = np.array([[xx + fx, xy, 0.0], [xy, yy + fy, 0.0], [0.0, 0.0, self._turn_variance + ft]])
+        return np.linalg.inv(covariance)
+
+    def _fused_motion(
+        self,
+        odometry: np.ndarray,
+        lidar_motion: np.ndarray,
+        lidar_information: np.ndarray,
+        odometry_information: np.ndarray,
+    ) -> np.ndarray | None:
+        """The base_link motion since the keyframe, fused from the odometry's and the scans', when they disagree
+        beyond the gate; None when they agree."""
+        config = self.config
+        scan_motion = compose(compose(self._lidar, lidar_motion), self._lidar_inverse)
+        j_inv = _lidar_to_base_jacobian_inverse(self._lidar[0], lidar_motion[2])
+        scan_information = j_inv.T @ lidar_information @ j_inv / config.scan_matching_sigma**2
+        difference = scan_motion - odometry
+        difference[2] = wrap_angle(float(difference[2]))
+        # (S_scan + S_odometry)^-1 = H_scan (H_scan + H_odometry)^-1 H_odometry: no inverse of H_scan, which is
+        # singular along a bare hallway.
+        total = scan_information + odometry_information
+        distance = float(difference @ (scan_information @ np.linalg.solve(total, odometry_information @ difference)))
+        if not distance > config.scan_matching_gate:
+            return None
+        # The odometry's spread, widened until the two motions are one standard deviation apart.
+        widened = odometry_information / distance
+        pulled = np.linalg.solve(scan_information + widened, scan_information @ difference)
+        return odometry + pulled

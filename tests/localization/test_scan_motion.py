@@ -1,0 +1,103 @@
+"""Motion from the scans against the wheel odometry: nothing while they agree, the scans' motion where they fix it
+when the odometry is contradicted, the odometry's along a bare hallway, and no step back from a wall that already
+held the particles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import HALLWAY, ROOM, segment_scan
+
+from localization.geometry import compose
+from localization.scan_motion import MAX_KEYFRAME_AGE_S, ScanMotion, ScanMotionConfig
+from localization.sensor_model import SensorConfig
+
+ANGLES = np.linspace(-math.radians(135.0), math.radians(135.0), 1081)
+SIGMA_PER_STEP = np.array([0.004, 0.004, 0.004])  # the filter's default noise floor, m, m, rad
+STEPS = 10  # odometry messages between the two scans, 0.1 s apart
+FUSED_M = 0.01
+"""How close to the scans' motion the fused one lands: the contradicted odometry is widened only until the two are
+one standard deviation apart, so it keeps a little of its say."""
+
+
+def scan_motion(lidar_offset_m=0.0, **settings):
+    sensor = SensorConfig(max_range=10.0, lidar_offset_x=lidar_offset_m)
+    return ScanMotion(ScanMotionConfig(**settings), sensor)
+
+
+def lidar_pose(base, lidar_offset_m):
+    return compose(base, np.array([lidar_offset_m, 0.0, 0.0]))
+
+
+def correction_for(motion, segments, start, odometry_step, true_motion, moved_share=1.0, lidar_offset_m=0.0):
+    """Keyframe at ``start`` (base_link), ``STEPS`` odometry steps, then a scan from ``start (+) true_motion``."""
+    motion.correction(0.0, segment_scan(segments, lidar_pose(start, lidar_offset_m), ANGLES), ANGLES)
+    for _ in range(STEPS):
+        motion.add_odometry(np.asarray(odometry_step, dtype=float), SIGMA_PER_STEP, moved_share)
+    end = lidar_pose(compose(start, np.asarray(true_motion, dtype=float)), lidar_offset_m)
+    return motion.correction(0.1, segment_scan(segments, end, ANGLES), ANGLES)
+
+
+START = np.array([0.5, -1.0, 0.3])
+
+
+def test_odometry_that_agrees_with_the_scans_is_left_alone():
+    step = np.array([0.03, 0.0, 0.005])
+    true_motion = np.zeros(3)
+    for _ in range(STEPS):
+        true_motion = compose(true_motion, step)
+    assert correction_for(scan_motion(), ROOM, START, step, true_motion) is None
+
+
+def test_wheels_spinning_on_the_spot_are_undone():
+    # The odometry says 0.3 m ahead; the scans say the car stood still.
+    correction = correction_for(scan_motion(), ROOM, START, [0.03, 0.0, 0.0], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(correction, [-0.3, 0.0, 0.0], atol=FUSED_M)
+
+
+def test_a_skid_the_wheels_did_not_count_is_followed():
+    correction = correction_for(scan_motion(), ROOM, START, [0.0, 0.0, 0.0], [0.25, 0.08, -0.04])
+    np.testing.assert_allclose(correction, [0.25, 0.08, -0.04], atol=FUSED_M)
+
+
+def test_particles_a_wall_held_are_not_moved_back_from_it():
+    # Pinned: the odometry says 0.3 m ahead, the walls stopped every particle, the scans see no motion.
+    correction = correction_for(scan_motion(), ROOM, START, [0.03, 0.0, 0.0], [0.0, 0.0, 0.0], moved_share=0.0)
+    np.testing.assert_allclose(correction, [0.0, 0.0, 0.0], atol=FUSED_M)
+
+
+def test_along_a_bare_hallway_the_odometry_is_kept_and_the_sideways_slide_is_followed():
+    start = np.array([0.0, 0.0, 0.0])
+    correction = correction_for(scan_motion(), HALLWAY, start, [0.03, 0.0, 0.0], [0.5, 0.1, 0.0])
+    assert correction[1] == pytest.approx(0.1, abs=FUSED_M)
+    assert correction[0] == pytest.approx(0.0, abs=1e-3)  # the scans cannot see the 0.2 m along the walls
+    assert correction[2] == pytest.approx(0.0, abs=2e-3)
+
+
+def test_a_turn_on_the_spot_is_recovered_through_the_lidar_mount():
+    # The lidar 0.3 m ahead of base_link swings sideways when the car turns in place: the scans see a lidar that
+    # moved and turned, which is a pure turn of base_link.
+    correction = correction_for(
+        scan_motion(lidar_offset_m=0.3), ROOM, START, [0.0, 0.0, 0.0], [0.0, 0.0, 0.2], lidar_offset_m=0.3
+    )
+    np.testing.assert_allclose(correction, [0.0, 0.0, 0.2], atol=FUSED_M)
+
+
+def test_behind_a_wide_enough_gate_the_odometry_is_never_contradicted():
+    correction = correction_for(scan_motion(scan_matching_gate=1e9), ROOM, START, [0.03, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert correction is None
+
+
+def test_a_scan_is_matched_only_once_the_period_has_passed_and_never_against_an_old_keyframe():
+    motion = scan_motion()
+    still = segment_scan(ROOM, START, ANGLES)
+    moved = segment_scan(ROOM, compose(START, np.array([0.3, 0.0, 0.0])), ANGLES)
+    assert motion.correction(0.0, still, ANGLES) is None  # the first keyframe
+    motion.add_odometry(np.zeros(3), SIGMA_PER_STEP)
+    assert motion.correction(0.05, moved, ANGLES) is None  # before the period: not matched
+    assert motion.correction(0.1, moved, ANGLES) is not None  # the wheels said nothing, the car moved 0.3 m
+    # After a gap longer than MAX_KEYFRAME_AGE_S the scan becomes the keyframe instead of being matched.
+    assert motion.correction(0.1 + MAX_KEYFRAME_AGE_S + 0.01, still, ANGLES) is None
+    assert motion.correction(0.25 + MAX_KEYFRAME_AGE_S, still, ANGLES) is None  # and agrees with the next one
