@@ -358,28 +358,6 @@ class OdometryMotionModel:
             ]
         )
 
-    def sigma(self, odometry: npt.ArrayLike) -> np.ndarray:
-        """Standard deviation of the noise for one odometry step in the body frame, to first order.
-
-        The translation's noise lies along the direction of travel (``rot1`` from the heading), the first
-        rotation's across it (``trans`` times its angle), and the heading takes both rotations'.
-
-        Parameters
-        ----------
-        odometry : ndarray, shape (3,)
-            ``[dx, dy, dtheta]``, metres and radians.
-
-        Returns
-        -------
-        ndarray, shape (3,)
-            Metres, metres, radians.
-        """
-        rot1, trans, rot2 = self.decompose(odometry)
-        s_rot1, s_trans, s_rot2 = self._part_stds(rot1, trans, rot2)
-        along, across = s_trans**2, (trans * s_rot1) ** 2
-        c, s = math.cos(rot1), math.sin(rot1)
-        return np.sqrt([c * c * along + s * s * across, s * s * along + c * c * across, s_rot1**2 + s_rot2**2])
-
     def evaluate(self, particles: npt.ArrayLike, odometry: npt.ArrayLike) -> np.ndarray:
         """Move the particles by one odometry step; the contract of :meth:`MotionModel.evaluate`."""
         particles = _check_particles(particles)

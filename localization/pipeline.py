@@ -314,7 +314,7 @@ class Localizer:
             return
         if self._scan_motion is not None:
             stopped = pf.last_stopped if pf.config.walls_stop_particles else 0
-            self._scan_motion.add_odometry(odometry, pf.motion_model.sigma(odometry), 1.0 - stopped / pf.num_particles)
+            self._scan_motion.add_odometry(odometry, 1.0 - stopped / pf.num_particles)
 
     def on_scan(self, stamp_ns: int, ranges: Any, angles: Any) -> PoseEstimate | None:
         """Carry the particles to the scan's stamp, weigh them by the scan and resample.

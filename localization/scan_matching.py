@@ -212,7 +212,7 @@ def match_scans(
     angles: np.ndarray,
     guess: np.ndarray,
     gate_m: tuple[float, float] = (0.5, 0.1),
-    max_iterations: int = 15,
+    max_iterations: int = 30,
 ) -> ScanMatch:
     """The newer scan's lidar pose in the older one's frame.
 

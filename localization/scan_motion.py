@@ -6,17 +6,18 @@ carries the whole cloud off with it. :class:`ScanMotion` matches each scan again
 ``scan_matching_period`` earlier (:func:`~localization.scan_matching.match_scans`, started from the odometry's
 motion between the two), and compares the two motions over that interval, in base_link:
 
-- the odometry's, with the spread of the filter's motion model summed over its steps (the spread the particles
-  were given, so the most they can follow);
+- the wheel odometry's, with the spread of its own error over one interval, ``scan_matching_odometry_std``. On a
+  good floor that is millimetres: far less than the motion model's noise, which spreads the particles to keep the
+  cloud searching and is no measure of the odometry;
 - the scans', with its information matrix over ``scan_matching_sigma ** 2``, which is near 0 in a direction the
   scans cannot see (along a bare hallway).
 
 When the squared Mahalanobis distance between them, ``D = d^T (S_scan + S_odometry)^-1 d``, is above
-``scan_matching_gate``, the odometry is contradicted: its spread was wrong, and it is widened until the two motions
-are one standard deviation apart (``S_odometry * D``). The particles are then moved on by the difference between the
-odometry's motion and the two motions fused by their information, ``(H_scan + H'_odometry)^-1 (H_scan m_scan +
-H'_odometry m_odometry)``: to the scans' motion in the directions the scans fix, and to the odometry's in the others.
-Otherwise nothing changes, so that on a good floor the filter is exactly the odometry-driven one.
+``scan_matching_gate``, the odometry is contradicted: its spread is widened until the two motions are one standard
+deviation apart (``S_odometry * D``), and the particles are moved on by the difference between the odometry's motion
+and the two fused by their information, ``(H_scan + H'_odometry)^-1 (H_scan m_scan + H'_odometry m_odometry)``: to
+the scans' motion in the directions the scans fix, and to the odometry's in the others. Otherwise nothing changes,
+so that while the two agree the filter is exactly the odometry-driven one.
 """
 
 from __future__ import annotations
@@ -31,10 +32,6 @@ from localization.scan_matching import match_scans, scan_points
 from localization.sensor_model import SensorConfig
 from localization.settings import check_settings, setting
 
-ODOMETRY_STD_FLOOR = (1e-3, 1e-3, 1e-3)
-"""Smallest spread (m, m, rad) taken for the odometry's motion over a keyframe interval, so that a noiseless
-(``deterministic``) motion model still has a finite information."""
-
 MAX_KEYFRAME_AGE_S = 1.0
 """A keyframe older than this is replaced rather than matched: the odometry guess is too far off to start from."""
 
@@ -45,8 +42,8 @@ class ScanMotionConfig:
 
     scan_matching: bool = setting(
         True,
-        "where scan-to-scan matching contradicts the wheel odometry beyond the motion model's spread, the particles "
-        "follow the scans' motion in the directions the scans fix",
+        "where scan-to-scan matching contradicts the wheel odometry, the particles follow the scans' motion in the "
+        "directions the scans fix",
     )
     scan_matching_period: float = setting(
         0.1, "each scan is matched against the keyframe of at least this long before", "s", minimum=0.0
@@ -58,6 +55,13 @@ class ScanMotionConfig:
         0.015,
         "spread of one point's distance to the matched surface, for the match's information",
         "m",
+        above=0.0,
+    )
+    scan_matching_odometry_std: tuple = setting(
+        (0.001, 0.001, 0.001),
+        "spread of the wheel odometry's own error over one keyframe interval in x, y, theta, that the scans' "
+        "motion is tested against",
+        "m, m, rad",
         above=0.0,
     )
     scan_matching_gate: float = setting(
@@ -85,6 +89,17 @@ def _lidar_to_base_jacobian_inverse(offset_m: float, turn_rad: float) -> np.ndar
     )
 
 
+def _compose_floats(a: tuple, dx: float, dy: float, dtheta: float) -> tuple:
+    """``a (+) (dx, dy, dtheta)`` on plain floats, heading unwrapped: per odometry message, where arrays cost."""
+    x, y, theta = a
+    c, s = math.cos(theta), math.sin(theta)
+    return (x + c * dx - s * dy, y + s * dx + c * dy, theta + dtheta)
+
+
+def _as_pose(a: tuple) -> np.ndarray:
+    return np.array([a[0], a[1], wrap_angle(float(a[2]))])
+
+
 class ScanMotion:
     """Keeps the keyframe and the odometry since it, and says when and how the particles must be moved on.
 
@@ -100,32 +115,24 @@ class ScanMotion:
         self._sensor = sensor
         self._lidar = np.array([sensor.lidar_offset_x, 0.0, 0.0])
         self._lidar_inverse = inverse(self._lidar)
+        self._odometry_information = np.diag(1.0 / np.square(config.scan_matching_odometry_std))
         self._keyframe: _Keyframe | None = None
-        # The odometry since the keyframe, in its frame (m, m, rad; the heading unwrapped), the motion the particles
-        # made of it (walls permitting), and the spread of the odometry's: xx, xy, yy in m^2 and the turn's in rad^2.
+        # The odometry since the keyframe in its frame, and the motion the particles made of it (walls permitting):
+        # m, m, rad, headings unwrapped.
         self._odometry = self._applied = (0.0, 0.0, 0.0)
-        self._covariance = (0.0, 0.0, 0.0)
-        self._turn_variance = 0.0
 
     def reset(self) -> None:
         """Forget the keyframe (a new map, an initial pose, a jump of the clock)."""
         self._keyframe = None
-        self._restart_odometry()
-
-    def _restart_odometry(self) -> None:
         self._odometry = self._applied = (0.0, 0.0, 0.0)
-        self._covariance = (0.0, 0.0, 0.0)
-        self._turn_variance = 0.0
 
-    def add_odometry(self, step: np.ndarray, sigma: np.ndarray, moved_share: float = 1.0) -> None:
+    def add_odometry(self, step: np.ndarray, moved_share: float = 1.0) -> None:
         """Count one motion update the particles were given.
 
         Parameters
         ----------
         step : ndarray, shape (3,)
             ``[dx, dy, dtheta]`` in the body frame before the step, m and rad.
-        sigma : ndarray, shape (3,)
-            The motion model's noise spread for it in that frame, m, m and rad.
         moved_share : float, optional
             The share of the particles that made the step (walls stop the others): the cloud moved by about
             ``moved_share * step``, and the correction is counted from there, so that a car pinned against a wall,
@@ -133,18 +140,9 @@ class ScanMotion:
         """
         if self._keyframe is None:
             return
-        x, y, theta = self._odometry
-        c, s = math.cos(theta), math.sin(theta)
-        sx, sy = sigma[0] ** 2, sigma[1] ** 2
-        xx, xy, yy = self._covariance
-        self._covariance = (xx + c * c * sx + s * s * sy, xy + c * s * (sx - sy), yy + s * s * sx + c * c * sy)
-        self._turn_variance += sigma[2] ** 2
         dx, dy, dtheta = float(step[0]), float(step[1]), float(step[2])
-        self._odometry = (x + c * dx - s * dy, y + s * dx + c * dy, theta + dtheta)
-        x, y, theta = self._applied
-        c, s = math.cos(theta), math.sin(theta)
-        dx, dy, dtheta = moved_share * dx, moved_share * dy, moved_share * dtheta
-        self._applied = (x + c * dx - s * dy, y + s * dx + c * dy, theta + dtheta)
+        self._odometry = _compose_floats(self._odometry, dx, dy, dtheta)
+        self._applied = _compose_floats(self._applied, moved_share * dx, moved_share * dy, moved_share * dtheta)
 
     def correction(self, stamp_s: float, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray | None:
         """The motion to add to every particle for a new scan, in its body frame, or None.
@@ -169,40 +167,27 @@ class ScanMotion:
             return None
         stride = max(1, len(ranges) // config.scan_matching_beams)
         sensor = self._sensor
-        scan = _Keyframe(
+        self._keyframe = _Keyframe(
             stamp_s,
             scan_points(ranges[::stride], sensor.range_min, sensor.max_range, sensor.lidar_scale_to_map_scale),
             np.asarray(angles[::stride], dtype=float),
         )
-        odometry = np.array([*self._odometry[:2], wrap_angle(self._odometry[2])])
-        applied = np.array([*self._applied[:2], wrap_angle(self._applied[2])])
-        information = self._odometry_information()
-        self._keyframe = scan
-        self._restart_odometry()
+        odometry, applied = _as_pose(self._odometry), _as_pose(self._applied)
+        self._odometry = self._applied = (0.0, 0.0, 0.0)
         if keyframe is None or not 0.0 <= age_s <= MAX_KEYFRAME_AGE_S:
             return None  # the first keyframe, or one from before a jump of the clock
+        scan = self._keyframe
         if not np.array_equal(keyframe.angles, scan.angles):
             return None  # a new scan geometry
         lidar_guess = compose(compose(self._lidar_inverse, odometry), self._lidar)
         match = match_scans(keyframe.ranges, scan.ranges, scan.angles, lidar_guess)
         if not match.converged:
             return None
-        fused = self._fused_motion(odometry, match.motion, match.information, information)
+        fused = self._fused_motion(odometry, match.motion, match.information)
         return None if fused is None else compose(inverse(applied), fused)
 
-    def _odometry_information(self) -> np.ndarray:
-        """The inverse of the odometry's covariance since the keyframe (x, y, theta), with the spread's floor."""
-        fx, fy, ft = np.square(ODOMETRY_STD_FLOOR)
-        xx, xy, yy = self._covariance
-        covariance = np.array([[xx + fx, xy, 0.0], [xy, yy + fy, 0.0], [0.0, 0.0, self._turn_variance + ft]])
-        return np.linalg.inv(covariance)
-
     def _fused_motion(
-        self,
-        odometry: np.ndarray,
-        lidar_motion: np.ndarray,
-        lidar_information: np.ndarray,
-        odometry_information: np.ndarray,
+        self, odometry: np.ndarray, lidar_motion: np.ndarray, lidar_information: np.ndarray
     ) -> np.ndarray | None:
         """The base_link motion since the keyframe, fused from the odometry's and the scans', when they disagree
         beyond the gate; None when they agree."""
@@ -212,13 +197,12 @@ class ScanMotion:
         scan_information = j_inv.T @ lidar_information @ j_inv / config.scan_matching_sigma**2
         difference = scan_motion - odometry
         difference[2] = wrap_angle(float(difference[2]))
+        odometry_information = self._odometry_information
         # (S_scan + S_odometry)^-1 = H_scan (H_scan + H_odometry)^-1 H_odometry: no inverse of H_scan, which is
         # singular along a bare hallway.
         total = scan_information + odometry_information
         distance = float(difference @ (scan_information @ np.linalg.solve(total, odometry_information @ difference)))
         if not distance > config.scan_matching_gate:
             return None
-        # The odometry's spread, widened until the two motions are one standard deviation apart.
         widened = odometry_information / distance
-        pulled = np.linalg.solve(scan_information + widened, scan_information @ difference)
-        return odometry + pulled
+        return odometry + np.linalg.solve(scan_information + widened, scan_information @ difference)

@@ -258,13 +258,3 @@ def test_odometry_model_noise_statistics_follow_the_book():
     correlation = np.corrcoef(np.vstack([rot1_hat, trans_hat, rot2_hat]))
     assert np.all(np.abs(correlation[np.triu_indices(3, 1)]) < 4 / np.sqrt(N_SAMPLES))
     assert model.alphas == alphas
-
-
-@pytest.mark.parametrize("odometry", [(0.3, 0.0, 0.0), (0.2, 0.05, 0.1), (-0.25, 0.0, -0.05)])
-def test_the_odometry_models_sigma_is_the_spread_of_its_moves_in_the_body_frame(odometry):
-    # Small noise, so the first-order spread holds. The sample std of 20000 draws has a standard error of 0.5 %; the
-    # rest of the tolerance is for the first-order approximation.
-    model = OdometryMotionModel(alphas=(0.01, 0.01, 0.01, 0.01), rng=np.random.default_rng(5))
-    moved = model.evaluate(np.zeros((20000, 3)), odometry)
-    spread = np.std(moved - np.mean(moved, axis=0), axis=0)
-    np.testing.assert_allclose(spread, model.sigma(odometry), rtol=0.03)

@@ -15,7 +15,6 @@ from localization.scan_motion import MAX_KEYFRAME_AGE_S, ScanMotion, ScanMotionC
 from localization.sensor_model import SensorConfig
 
 ANGLES = np.linspace(-math.radians(135.0), math.radians(135.0), 1081)
-SIGMA_PER_STEP = np.array([0.004, 0.004, 0.004])  # the filter's default noise floor, m, m, rad
 STEPS = 10  # odometry messages between the two scans, 0.1 s apart
 FUSED_M = 0.01
 """How close to the scans' motion the fused one lands: the contradicted odometry is widened only until the two are
@@ -35,7 +34,7 @@ def correction_for(motion, segments, start, odometry_step, true_motion, moved_sh
     """Keyframe at ``start`` (base_link), ``STEPS`` odometry steps, then a scan from ``start (+) true_motion``."""
     motion.correction(0.0, segment_scan(segments, lidar_pose(start, lidar_offset_m), ANGLES), ANGLES)
     for _ in range(STEPS):
-        motion.add_odometry(np.asarray(odometry_step, dtype=float), SIGMA_PER_STEP, moved_share)
+        motion.add_odometry(np.asarray(odometry_step, dtype=float), moved_share)
     end = lidar_pose(compose(start, np.asarray(true_motion, dtype=float)), lidar_offset_m)
     return motion.correction(0.1, segment_scan(segments, end, ANGLES), ANGLES)
 
@@ -95,7 +94,7 @@ def test_a_scan_is_matched_only_once_the_period_has_passed_and_never_against_an_
     still = segment_scan(ROOM, START, ANGLES)
     moved = segment_scan(ROOM, compose(START, np.array([0.3, 0.0, 0.0])), ANGLES)
     assert motion.correction(0.0, still, ANGLES) is None  # the first keyframe
-    motion.add_odometry(np.zeros(3), SIGMA_PER_STEP)
+    motion.add_odometry(np.zeros(3))
     assert motion.correction(0.05, moved, ANGLES) is None  # before the period: not matched
     assert motion.correction(0.1, moved, ANGLES) is not None  # the wheels said nothing, the car moved 0.3 m
     # After a gap longer than MAX_KEYFRAME_AGE_S the scan becomes the keyframe instead of being matched.
