@@ -12,12 +12,12 @@ likelihood at a particle is the product over beams raised to ``squash_exponent``
 logs so that any number of beams stays finite.
 
 A table pixel is ``max_range / z_max`` metres of the lidar's (``z_max = table_width - 1``), so the table spans
-the lidar's range whatever the map's resolution: measured ranges are divided by it, and ray-cast ranges, in map
-metres, are first multiplied by ``lidar_scale_to_map_scale`` (lidar metres per map metre). Rays are cast no
-farther than ``max_range`` and a return at or beyond it is a max-range return (``z = z_max``). The lab's pixel
-was ``resolution * lidar_scale_to_map_scale``, which is the same pixel for the lab's 10 m on a 0.05 m map at scale
-1. ``sigma_hit`` is in these pixels: 8 px is 0.4 m at 10 m; at 30 m it would be 1.2 m, so keep the metres with
-``sigma_hit = 8 * 10 / max_range`` or keep the pixel with ``table_width = max_range / 0.05 + 1``.
+the lidar's range: measured ranges are divided by it, and ray-cast ranges, in map metres, are first multiplied by
+``lidar_scale_to_map_scale`` (lidar metres per map metre). Rays are cast no farther than ``max_range`` and a return
+at or beyond it is a max-range return (``z = z_max``). ``table_width = 0`` sizes the table to keep the lab's pixel,
+:data:`TABLE_PIXEL_M` (its 10 m over 201 pixels), at any range (:func:`table_width_for`). ``sigma_hit`` is in these
+pixels: 8 px is 0.4 m with the lab's pixel, but the lab's fixed ``table_width`` of 201 on a 30 m lidar makes it
+1.2 m.
 
 What does not depend on how a beam is scored is :class:`LidarModel`, the base of this model and of the likelihood
 field (:mod:`localization.likelihood_field`): the settings, the beams scored from a full scan
@@ -43,6 +43,13 @@ from localization.lane_table import lane_range, start_is_free
 from localization.map import OccupancyGrid
 from localization.raycast import LookupRangeMethod, heading_bins, lookup_column, lookup_row
 from localization.settings import check_settings, setting
+
+TABLE_PIXEL_M = 0.05
+"""The table pixel ``table_width = 0`` keeps, lidar metres: the lab's, its 10 m over 200 pixels."""
+
+MAX_TABLE_WIDTH = 4001
+"""The widest table ``table_width = 0`` makes (128 MB of float64, its float32 logs half that): the lab's pixel up to
+200 m of range; beyond, the pixel grows."""
 
 INVALID_RANGE_POLICIES = ("max", "drop")
 DROPPED_BEAM = -1
@@ -233,12 +240,18 @@ class SensorConfig:
     alpha_rand: float = setting(0.12, "mixture weight of uniform random returns", minimum=0.0)
     sigma_hit: float = setting(
         8.0,
-        "standard deviation of the hit Gaussian, in table pixels (max_range / (table_width - 1): 8 px is 0.4 m at "
-        "10 m, 1.2 m at 30 m)",
+        "standard deviation of the hit Gaussian, in table pixels (max_range / (table_width - 1): 8 px is 0.4 m with "
+        "a 0.05 m pixel)",
         "px",
         above=0.0,
     )
-    table_width: int = setting(201, "sensor model table side; z_max = table_width - 1", "px", minimum=2)
+    table_width: int = setting(
+        201,
+        "sensor model table side, z_max = table_width - 1; 0 sizes it to keep the lab's 0.05 m pixel at any "
+        "max_range (max_range / 0.05 + 1, at most 4001)",
+        "px",
+        minimum=0,
+    )
     squash_exponent: float = setting(1.0 / 2.2, "power applied to the product of beam likelihoods", above=0.0)
     invalid_ranges: str = setting(
         "max",
@@ -282,6 +295,8 @@ class SensorConfig:
         weights = (self.likelihood_z_hit, self.likelihood_z_rand)
         if sum(weights) <= 0:
             raise ValueError(f"likelihood_z_hit, likelihood_z_rand: expected a positive sum, got {weights}")
+        if self.table_width == 1:
+            raise ValueError("table_width: expected 0 (one map cell per pixel) or at least 2, got 1")
         if not self.range_min < self.max_range:
             raise ValueError(
                 f"range_min: expected less than max_range ({self.max_range} m): every beam would be invalid, got "
@@ -423,6 +438,22 @@ class LidarModel(abc.ABC):
         return np.unique(np.where(nearer_left, left, right))
 
 
+def table_width_for(config: SensorConfig) -> int:
+    """The table side that keeps the lab's pixel, :data:`TABLE_PIXEL_M`, for ``table_width = 0``.
+
+    Parameters
+    ----------
+    config : SensorConfig
+        Its ``max_range``, lidar metres.
+
+    Returns
+    -------
+    int
+        ``round(max_range / TABLE_PIXEL_M) + 1``, between 3 and :data:`MAX_TABLE_WIDTH` (201 for the lab's 10 m).
+    """
+    return min(max(round(config.max_range / TABLE_PIXEL_M), 2) + 1, MAX_TABLE_WIDTH)
+
+
 class SensorModel(LidarModel):
     """Beam sensor model with the lab's parameters and precomputed table.
 
@@ -438,6 +469,8 @@ class SensorModel(LidarModel):
     Attributes
     ----------
     config : SensorConfig
+    table_width : int
+        The table's side, pixels: ``config.table_width``, or :func:`table_width_for` when that is 0.
     z_max : int
         Largest table row and column, pixels.
     max_range : float
@@ -459,7 +492,8 @@ class SensorModel(LidarModel):
     def __init__(self, grid: OccupancyGrid, config: SensorConfig | None = None, **settings: Any) -> None:
         super().__init__(grid, config, **settings)
         config = self.config
-        self.z_max = config.table_width - 1
+        self.table_width = config.table_width or table_width_for(config)
+        self.z_max = self.table_width - 1
         self.pixel_m = config.max_range / self.z_max
         self.map_pixel_m = self.pixel_m / config.lidar_scale_to_map_scale
         binned = config.range_method in ("lookup", "scan_simulator_2d")  # the methods that bin headings
@@ -474,14 +508,14 @@ class SensorModel(LidarModel):
 
     def precompute_sensor_model(self) -> None:
         """Fill :attr:`sensor_model_table`: ``(table_width, table_width)``, indexed ``[z_px, d_px]``, unit columns."""
-        z = np.arange(self.config.table_width, dtype=float)[:, None]
-        d = np.arange(self.config.table_width, dtype=float)[None, :]
+        z = np.arange(self.table_width, dtype=float)[:, None]
+        d = np.arange(self.table_width, dtype=float)[None, :]
         p_hit = np.exp(-0.5 * ((z - d) / self.config.sigma_hit) ** 2) / (self.config.sigma_hit * math.sqrt(2 * math.pi))
         p_hit = p_hit / p_hit.sum(axis=0, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
             p_short = np.where((z <= d) & (d > 0), 2.0 / d * (1.0 - z / d), 0.0)
         p_max = np.where(z == self.z_max, 1.0, 0.0) * np.ones_like(d)
-        p_rand = np.full((self.config.table_width, self.config.table_width), 1.0 / self.z_max)
+        p_rand = np.full((self.table_width, self.table_width), 1.0 / self.z_max)
         table = (
             self.config.alpha_hit * p_hit
             + self.config.alpha_short * p_short

@@ -8,7 +8,14 @@ from conftest import box_room
 
 from localization.geometry import compose
 from localization.map import OccupancyGrid
-from localization.sensor_model import SensorModel, _log_likelihood_ranges
+from localization.sensor_model import (
+    MAX_TABLE_WIDTH,
+    TABLE_PIXEL_M,
+    SensorConfig,
+    SensorModel,
+    _log_likelihood_ranges,
+    table_width_for,
+)
 
 
 @pytest.fixture(scope="module")
@@ -159,6 +166,25 @@ def test_an_80_m_lidar_scores_a_40_m_return_as_a_hit_not_a_max_range_return():
     assert hit - sick.log_likelihood(nearer, reading, beam)[0] > 0.3
     # A max-range return does not: both walls are beyond the 10 m lidar, whose poses score alike.
     assert lab.log_likelihood(pose, reading, beam)[0] == lab.log_likelihood(nearer, reading, beam)[0]
+
+
+@pytest.mark.parametrize(("max_range", "width"), [(10.0, 201), (30.0, 601), (81.83, 1638), (0.02, 3), (1e4, 4001)])
+def test_a_zero_table_width_keeps_the_labs_pixel(max_range, width):
+    assert table_width_for(SensorConfig(max_range=max_range, table_width=0)) == width
+    if 3 < width < MAX_TABLE_WIDTH:  # 0.05 m to the rounding of the range
+        assert max_range / (width - 1) == pytest.approx(TABLE_PIXEL_M, rel=1e-3)
+
+
+def test_the_kept_pixel_is_the_labs_table_at_10_m_and_keeps_the_metres_at_80_m():
+    lab_map = box_room(6.0)
+    lab = SensorModel(lab_map, range_method="exact")
+    auto = SensorModel(lab_map, range_method="exact", table_width=0)
+    assert auto.table_width == 201
+    np.testing.assert_array_equal(auto.sensor_model_table, lab.sensor_model_table)
+    sick = SensorModel(lab_map, range_method="exact", table_width=0, max_range=80.0, sigma_hit=2.0)
+    assert (sick.table_width, sick.pixel_m) == (1601, 0.05)  # sigma_hit 2 px is 0.1 m, not 0.8 m
+    with pytest.raises(ValueError, match=r"table_width: expected 0 .* or at least 2, got 1"):
+        SensorConfig(table_width=1)
 
 
 def test_lidar_scale_converts_ray_cast_ranges_to_lidar_metres():
