@@ -65,6 +65,13 @@ class HealthConfig:
         above=0.0,
         maximum=1.0,
     )
+    lost_at_once_below: float = setting(
+        0.0,
+        "one scan whose health falls below this times the baseline flags the pose lost at once, the smoothed health "
+        "starting again from it (0: only the smoothed health flags)",
+        minimum=0.0,
+        maximum=1.0,
+    )
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -187,6 +194,8 @@ class LostDetector:
         else:
             dt = max(stamp_s - previous, 0.0)
             self.smoothed += _weight(dt, config.health_time_constant) * (health - self.smoothed)
+        if health < config.lost_at_once_below * self.baseline:
+            self.smoothed = min(self.smoothed, health)  # a sudden fall is not averaged away
         if self.lost:
             self.lost = not self.smoothed > config.found_above * self.baseline
         else:

@@ -91,6 +91,25 @@ def test_the_detector_smooths_with_its_time_constants_in_seconds():
     assert not detector.lost and math.isnan(detector.smoothed) and math.isnan(detector.baseline)
 
 
+def test_a_sudden_fall_flags_at_once_and_the_smoothed_health_climbs_back_from_it():
+    config = HealthConfig(health_time_constant=1.0, health_baseline_time_constant=1e9, lost_at_once_below=0.5)
+    detector = LostDetector(config)
+    detector.update(0.0, 1.0)
+    # 0.6 is above half the baseline: only averaged in, 1 - 0.4 (1 - exp(-0.025)) = 0.990, not lost.
+    assert not detector.update(0.025, 0.6)
+    assert detector.smoothed == pytest.approx(1.0 - 0.4 * (1.0 - math.exp(-0.025)))
+    # 0.3 is below it: the smoothed health starts again from 0.3, which is lost at once.
+    assert detector.update(0.05, 0.3)
+    assert detector.smoothed == 0.3
+    # Back to 1.0, the smoothed health takes ln(0.7 / 0.1) = 1.95 s to climb above found_above (0.9).
+    flags = [detector.update(0.05 + 0.025 * k, 1.0) for k in range(1, 121)]
+    assert flags.index(False) + 1 == math.ceil(math.log(0.7 / 0.1) / 0.025)  # the 78th scan after
+    # Off (the value 0), the same fall is averaged: 0.3 after 0.990 gives 0.973, not lost.
+    off = LostDetector(HealthConfig(health_time_constant=1.0, health_baseline_time_constant=1e9))
+    off.update(0.0, 1.0)
+    assert not off.update(0.025, 0.3)
+
+
 def test_thresholds_out_of_order_are_refused():
     with pytest.raises(ValueError, match="lost_below <= found_above"):
         HealthConfig(lost_below=0.7, found_above=0.6)
