@@ -9,6 +9,8 @@ import math
 import numpy as np
 import pytest
 from conftest import HALLWAY, ROOM, segment_scan
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from localization.geometry import compose
 from localization.scan_motion import MAX_KEYFRAME_AGE_S, ScanMotion, ScanMotionConfig
@@ -100,3 +102,36 @@ def test_a_scan_is_matched_only_once_the_period_has_passed_and_never_against_an_
     # After a gap longer than MAX_KEYFRAME_AGE_S the scan becomes the keyframe instead of being matched.
     assert motion.correction(0.1 + MAX_KEYFRAME_AGE_S + 0.01, still, ANGLES) is None
     assert motion.correction(0.25 + MAX_KEYFRAME_AGE_S, still, ANGLES) is None  # and agrees with the next one
+
+
+RANGE = st.one_of(st.floats(min_value=-1.0, max_value=20.0), st.just(math.nan), st.just(math.inf), st.just(-math.inf))
+
+
+SMALL = st.floats(min_value=-0.3, max_value=0.3)
+BEAMS = 271  # 1 degree apart: dense enough for the matcher to find the room's walls
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    corrupt_older=st.lists(RANGE, min_size=30, max_size=30),
+    corrupt_newer=st.lists(RANGE, min_size=30, max_size=30),
+    every=st.integers(min_value=1, max_value=10),
+    true_motion=st.tuples(SMALL, SMALL, SMALL),
+    step=st.tuples(SMALL, SMALL, SMALL),
+    moved_share=st.floats(min_value=0.0, max_value=1.0),
+)
+def test_any_pair_of_scans_gives_no_correction_or_a_finite_one(
+    corrupt_older, corrupt_newer, every, true_motion, step, moved_share
+):
+    # Two scans of the room, every so many of their beams replaced by anything a driver may deliver (30 values, in
+    # turn).
+    angles = np.linspace(-math.radians(135.0), math.radians(135.0), BEAMS)
+    corrupted = np.arange(BEAMS) % every == 0
+    older = np.where(corrupted, np.resize(corrupt_older, BEAMS), segment_scan(ROOM, START, angles))
+    moved = segment_scan(ROOM, compose(START, np.array(true_motion)), angles)
+    newer = np.where(corrupted, np.resize(corrupt_newer, BEAMS), moved)
+    motion = scan_motion()
+    assert motion.correction(0.0, older, angles) is None
+    motion.add_odometry(np.array(step), moved_share)
+    correction = motion.correction(0.1, newer, angles)
+    assert correction is None or (correction.shape == (3,) and np.all(np.isfinite(correction)))
