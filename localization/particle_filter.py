@@ -330,8 +330,15 @@ class ParticleFilter:
         self._last_scan_s = self._lost_since_s = None
         self._searching = False
 
-    def predict(self, odometry: Any) -> None:
-        """Move every particle by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
+    def predict(self, odometry: Any, every: int = 1) -> None:
+        """Move the particles by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
+
+        Parameters
+        ----------
+        odometry : array_like, shape (3,)
+        every : int, optional
+            Move only every ``every``-th particle (the first, then each ``every``-th after it); 1 moves them all.
+            Half the cloud takes a motion that two sources disagree on, and the next scan weighs the two halves.
 
         Raises
         ------
@@ -342,12 +349,20 @@ class ParticleFilter:
         if odometry.shape != (3,) or not all(map(math.isfinite, odometry.tolist())):
             raise ValueError(f"odometry must be three finite numbers [dx, dy, dtheta], got {odometry!r}")
         with self._lock:
-            moved = self.motion_model.evaluate(self._particles, odometry)
-            if self.config.walls_stop_particles:
-                c = self.config
-                points = (c.sensor.lidar_offset_x, c.body_front, -c.body_rear)
-                self.last_stopped = stop_at_walls(self._particles, moved, self.grid, points)
-            self._particles = moved
+            if every == 1:
+                self._particles = self._moved(self._particles, odometry)
+            else:
+                particles = self._particles.copy()
+                particles[::every] = self._moved(particles[::every], odometry)
+                self._particles = particles
+
+    def _moved(self, particles: np.ndarray, odometry: np.ndarray) -> np.ndarray:
+        moved = self.motion_model.evaluate(particles, odometry)
+        if self.config.walls_stop_particles:
+            c = self.config
+            points = (c.sensor.lidar_offset_x, c.body_front, -c.body_rear)
+            self.last_stopped = stop_at_walls(particles, moved, self.grid, points)
+        return moved
 
     def update(self, ranges: Any, angles: Any) -> np.ndarray:
         """Weight the particles by a lidar scan and resample: :meth:`weigh`, then :meth:`estimate`.

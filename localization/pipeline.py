@@ -362,8 +362,8 @@ class Localizer:
                 self._predict(pf, stamp_ns, ahead.odometry)
             if self._scan_motion is not None:
                 correction = self._scan_motion.correction(stamp_ns / 1e9, ranges, angles)
-                if correction is not None:
-                    pf.predict(correction)
+                if correction is not None:  # half the cloud follows the scans, and this scan weighs both halves
+                    pf.predict(correction, every=2)
             pf.weigh(ranges, angles, stamp_ns / 1e9)
             estimate = pf.pose_estimate(stamp_ns)
             if not estimate.is_finite():

@@ -51,6 +51,13 @@ class ScanMotionConfig:
     scan_matching_beams: int = setting(
         270, "beams of each scan matched, spread evenly over the scan (all of them when it has fewer)", minimum=3
     )
+    scan_matching_min_range: float = setting(
+        0.5,
+        "returns nearer than this are left out of the matching: the car itself, something on the sensor, which "
+        "stand still in the lidar's frame whatever the car does",
+        "m",
+        minimum=0.0,
+    )
     scan_matching_sigma: float = setting(
         0.015,
         "spread of one point's distance to the matched surface, for the match's information",
@@ -169,7 +176,12 @@ class ScanMotion:
         sensor = self._sensor
         self._keyframe = _Keyframe(
             stamp_s,
-            scan_points(ranges[::stride], sensor.range_min, sensor.max_range, sensor.lidar_scale_to_map_scale),
+            scan_points(
+                ranges[::stride],
+                max(sensor.range_min, config.scan_matching_min_range),
+                sensor.max_range,
+                sensor.lidar_scale_to_map_scale,
+            ),
             np.asarray(angles[::stride], dtype=float),
         )
         odometry, applied = _as_pose(self._odometry), _as_pose(self._applied)

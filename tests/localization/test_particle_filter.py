@@ -353,3 +353,13 @@ def test_global_guesses_are_drawn_where_the_scan_fits(room, room_sensor):
     # Uniform guesses land near the truth about 0.785 m^2 / 40 m^2 x 0.6 rad / 2 pi = 0.2 % of the time.
     assert near_truth(1) < 0.01
     assert near_truth(30) > 0.05
+
+
+def test_predict_every_other_particle_moves_half_the_cloud_and_leaves_the_rest():
+    pf = ParticleFilter(box_room(6.0), 7, deterministic=True, range_method="exact", kld_sampling=False)
+    pf.initialize(np.array([0.0, 0.0, 0.5]), std=np.array([0.3, 0.3, 0.2]))
+    before = pf.particles
+    pf.predict([0.2, 0.0, 0.1], every=2)
+    after = pf.particles
+    np.testing.assert_allclose(after[::2], compose(before[::2], np.array([0.2, 0.0, 0.1])), atol=1e-12)
+    np.testing.assert_array_equal(after[1::2], before[1::2])

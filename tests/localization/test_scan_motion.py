@@ -135,3 +135,17 @@ def test_any_pair_of_scans_gives_no_correction_or_a_finite_one(
     motion.add_odometry(np.array(step), moved_share)
     correction = motion.correction(0.1, newer, angles)
     assert correction is None or (correction.shape == (3,) and np.all(np.isfinite(correction)))
+
+
+@pytest.mark.parametrize(("min_range_m", "contradicted"), [(0.5, False), (0.0, True)])
+def test_something_on_the_sensor_is_left_out_of_the_matching(min_range_m, contradicted):
+    # A third of the beams read 0.25 m whatever the car does (an occlusion); the car drives 0.3 m as its odometry
+    # says. Those beams, matched, pull the answer to no motion and contradict the odometry.
+    blocked = np.abs(ANGLES) < math.radians(45.0)
+    motion = scan_motion(scan_matching_min_range=min_range_m)
+    motion.correction(0.0, np.where(blocked, 0.25, segment_scan(ROOM, START, ANGLES)), ANGLES)
+    for _ in range(STEPS):
+        motion.add_odometry(np.array([0.03, 0.0, 0.0]))
+    moved = segment_scan(ROOM, compose(START, np.array([0.3, 0.0, 0.0])), ANGLES)
+    correction = motion.correction(0.1, np.where(blocked, 0.25, moved), ANGLES)
+    assert (correction is not None) == contradicted
