@@ -248,7 +248,7 @@ class Localizer:
                 pf.initialize(pose)
             else:
                 self._initialize_with_covariance(pf, pose, covariance, stamp_ns)
-            self._initialized = True
+            self._placed()
             return True
 
     def _initialize_with_covariance(
@@ -279,8 +279,14 @@ class Localizer:
                 self._warn(None, "initial_pose", "no map yet: cannot spread the particles over it")
                 return False
             self._filter.initialize_global()
-            self._initialized = True
+            self._placed()
             return True
+
+    def _placed(self) -> None:
+        """The particles were placed anew: the odometry since the keyframe no longer says how they moved."""
+        self._initialized = True
+        if self._scan_motion is not None:
+            self._scan_motion.reset()
 
     # --- the sensor streams -------------------------------------------------------------------------------------
 
@@ -313,8 +319,7 @@ class Localizer:
             self._warn(stamp_ns, "odometry", f"ignored a motion update: {exc}")
             return
         if self._scan_motion is not None:
-            stopped = pf.last_stopped if pf.config.walls_stop_particles else 0
-            self._scan_motion.add_odometry(odometry, 1.0 - stopped / pf.num_particles)
+            self._scan_motion.add_odometry(odometry, 1.0 - pf.last_stopped / pf.num_particles)
 
     def on_scan(self, stamp_ns: int, ranges: Any, angles: Any) -> PoseEstimate | None:
         """Carry the particles to the scan's stamp, weigh them by the scan and resample.

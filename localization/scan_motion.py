@@ -129,7 +129,7 @@ class ScanMotion:
         self._odometry = self._applied = (0.0, 0.0, 0.0)
 
     def reset(self) -> None:
-        """Forget the keyframe (a new map, an initial pose, a jump of the clock)."""
+        """Forget the keyframe and the odometry since it (the particles were placed anew)."""
         self._keyframe = None
         self._odometry = self._applied = (0.0, 0.0, 0.0)
 
@@ -174,7 +174,7 @@ class ScanMotion:
             return None
         stride = max(1, len(ranges) // config.scan_matching_beams)
         sensor = self._sensor
-        self._keyframe = _Keyframe(
+        scan = _Keyframe(
             stamp_s,
             scan_points(
                 ranges[::stride],
@@ -185,10 +185,10 @@ class ScanMotion:
             np.asarray(angles[::stride], dtype=float),
         )
         odometry, applied = _as_pose(self._odometry), _as_pose(self._applied)
+        self._keyframe = scan
         self._odometry = self._applied = (0.0, 0.0, 0.0)
         if keyframe is None or not 0.0 <= age_s <= MAX_KEYFRAME_AGE_S:
             return None  # the first keyframe, or one from before a jump of the clock
-        scan = self._keyframe
         if not np.array_equal(keyframe.angles, scan.angles):
             return None  # a new scan geometry
         lidar_guess = compose(compose(self._lidar_inverse, odometry), self._lidar)

@@ -149,3 +149,12 @@ def test_something_on_the_sensor_is_left_out_of_the_matching(min_range_m, contra
     moved = segment_scan(ROOM, compose(START, np.array([0.3, 0.0, 0.0])), ANGLES)
     correction = motion.correction(0.1, np.where(blocked, 0.25, moved), ANGLES)
     assert (correction is not None) == contradicted
+
+
+def test_after_a_reset_the_next_scan_starts_a_keyframe_instead_of_being_matched():
+    motion = scan_motion()
+    motion.correction(0.0, segment_scan(ROOM, START, ANGLES), ANGLES)
+    for _ in range(STEPS):
+        motion.add_odometry(np.array([0.03, 0.0, 0.0]))
+    motion.reset()  # the particles were placed anew (an initial pose): the odometry since says nothing of them
+    assert motion.correction(0.1, segment_scan(ROOM, START, ANGLES), ANGLES) is None
