@@ -125,6 +125,28 @@ class FilterConfig:
         "space beats every particle on the scan by this much squashed log-likelihood per scored beam",
         minimum=0.0,
     )
+    recovery_watch_candidates: int = setting(
+        30,
+        "health recovery: while the pose is not flagged lost, this many new poses over free space are scored on "
+        "each scan with the best rivals kept from the scans before, away from the estimate; once they have beaten "
+        "every particle by recovery_watch_evidence, the pose is flagged lost and searched for over the whole map "
+        "at once (0: only the lost detector starts a search)",
+        "poses",
+        minimum=0,
+    )
+    recovery_watch_drift: float = setting(
+        0.1,
+        "health recovery: the watch's evidence grows by the best rival's lead over the best particle, less this, "
+        "at each scan, and falls back to 0 at most (a cumulative sum test)",
+        "squashed log-likelihood per scored beam",
+        minimum=0.0,
+    )
+    recovery_watch_evidence: float = setting(
+        6.0,
+        "health recovery: the watch's evidence at which the pose is flagged lost",
+        "squashed log-likelihood per scored beam",
+        above=0.0,
+    )
     walls_stop_particles: bool = setting(
         True, "a particle whose motion would end in a wall or off the map does not make it (map-aware motion)"
     )

@@ -203,6 +203,14 @@ class LostDetector:
             self.lost = self.smoothed < config.lost_below * self.baseline
         return self.lost
 
+    def flag_lost(self) -> None:
+        """Flag the pose lost on evidence other than the health (a better pose elsewhere): the smoothed health
+        starts again from ``lost_below`` times the baseline at most, so it is found again only once the health
+        has risen above ``found_above`` times the baseline."""
+        self.lost = True
+        if self.baseline > 0.0:
+            self.smoothed = min(self.smoothed, self.config.lost_below * self.baseline)
+
 
 def _weight(dt: float, tau: float) -> float:
     """The weight of a sample ``dt`` s after the previous one in an average with time constant ``tau`` s."""

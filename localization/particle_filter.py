@@ -46,6 +46,7 @@ from localization.map import OccupancyGrid
 from localization.motion_model import AnyMotionModel, motion_model_from_config
 from localization.pose_estimate import PoseEstimate
 from localization.resampling import RESAMPLERS, effective_sample_size
+from localization.rival_poses import RivalPoses
 from localization.sensor_models import AnySensorModel, sensor_model_from_config
 from localization.wall_contact import stop_at_walls
 
@@ -216,6 +217,8 @@ class ParticleFilter:
         self._last_scan_s: float | None = None
         self._lost_since_s: float | None = None
         self._searching = False
+        self._searching_elsewhere = False
+        self._rivals = RivalPoses()
         # Weights for the estimate when they differ from _weights (after an injection).
         self._belief: np.ndarray | None = None
         n = self._initial_count(config.num_particles)
@@ -328,7 +331,8 @@ class ParticleFilter:
         self._detector.reset()
         self.health = 0.0
         self._last_scan_s = self._lost_since_s = None
-        self._searching = False
+        self._searching = self._searching_elsewhere = False
+        self._rivals.clear()
 
     def predict(self, odometry: Any, every: int = 1) -> None:
         """Move the particles by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
@@ -351,6 +355,7 @@ class ParticleFilter:
         with self._lock:
             if every == 1:
                 self._particles = self._moved(self._particles, odometry)
+                self._rivals.poses = self.motion_model.evaluate(self._rivals.poses, odometry)
             else:
                 particles = self._particles.copy()
                 particles[::every] = self._moved(particles[::every], odometry)
@@ -453,9 +458,14 @@ class ParticleFilter:
         if not math.isnan(health):  # a scan without returns confirms nothing and denies nothing: hold the last
             self.health = health
         lost = self._detector.update(stamp_s, health)
+        if lost:
+            self._rivals.clear()
+        elif self._watch_sees_better_pose(log_likelihood, estimate, ranges, angles):
+            self._detector.flag_lost()
+            lost = self._searching = self._searching_elsewhere = True
         if not lost:
             self._lost_since_s = None
-            self._searching = False
+            self._searching = self._searching_elsewhere = False
         elif self._lost_since_s is None:
             self._lost_since_s = stamp_s
         # Once far off, the search goes on until the pose is found, whatever the guesses do to the health meanwhile.
@@ -474,7 +484,7 @@ class ParticleFilter:
             inject = self._injection_probability(log_prior, log_likelihood, beam_count)
         elif recovery == "health" and self._searching:
             inject = -math.expm1(-self.config.recovery_rate * dt)
-            local = lost_for_s < self.config.recovery_local_s
+            local = not self._searching_elsewhere and lost_for_s < self.config.recovery_local_s
         else:
             inject = 0.0
         resampling = self.config.resampling
@@ -555,16 +565,40 @@ class ParticleFilter:
         candidates = self.grid.sample_free_poses(count, self.rng)
         return candidates, np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
 
-    def _fits_better_elsewhere(self, log_likelihood: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> bool:
-        """Whether one of ``recovery_candidates`` x N poses drawn over free space explains the scan (``ranges``
-        ``(B,)`` m at ``angles`` ``(B,)`` rad) better than every particle does (``log_likelihood`` ``(N,)``), by
-        ``recovery_margin`` per beam: the evidence that a pose flagged lost is really off."""
-        per_particle = self.config.recovery_candidates
-        if per_particle == 1 or ranges.size == 0:
+    def _fits_better_elsewhere(
+        self, log_likelihood: np.ndarray, ranges: np.ndarray, angles: np.ndarray, count: int | None = None
+    ) -> bool:
+        """Whether one of ``count`` poses drawn over free space (by default ``recovery_candidates`` x N) explains
+        the scan (``ranges`` ``(B,)`` m at ``angles`` ``(B,)`` rad) better than every particle does
+        (``log_likelihood`` ``(N,)``), by ``recovery_margin`` per beam: the evidence that the pose is really off."""
+        if count is None:
+            count = self.config.recovery_candidates * self.num_particles if self.config.recovery_candidates > 1 else 0
+        if count == 0 or ranges.size == 0:
             return False
-        _, scores = self._scored_candidates(per_particle * self.num_particles, ranges, angles)
+        _, scores = self._scored_candidates(count, ranges, angles)
         best_particle = np.max(np.nan_to_num(log_likelihood, nan=-np.inf))
         return bool(np.max(scores) - best_particle > self.config.recovery_margin * ranges.size)
+
+    def _watch_sees_better_pose(
+        self, log_likelihood: np.ndarray, estimate: np.ndarray, ranges: np.ndarray, angles: np.ndarray
+    ) -> bool:
+        """The watch over a pose not flagged lost: whether the rival poses more than the local search's spread from
+        the ``estimate`` (:class:`RivalPoses`, with ``recovery_watch_candidates`` new poses over free space at each
+        scan) have beaten every particle (``log_likelihood`` ``(N,)``) on the scans (this one: ``ranges`` ``(B,)``
+        m at ``angles`` ``(B,)`` rad) by enough evidence (``recovery_watch_drift``, ``recovery_watch_evidence``).
+        So a pose that fits the scan almost as well as the true one (a room's mirror image) is found out once the
+        scans keep preferring another."""
+        count = self.config.recovery_watch_candidates
+        if self.config.recovery != "health" or count == 0 or ranges.size == 0:
+            return False
+        candidates = np.concatenate([self._rivals.poses, self.grid.sample_free_poses(count, self.rng)])
+        scores = np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
+        best_rival = self._rivals.keep(candidates, scores, estimate, max(self.config.recovery_local_std[:2]))
+        best_particle = np.max(np.nan_to_num(log_likelihood, nan=-np.inf))
+        c = self.config
+        return self._rivals.weigh_evidence(
+            (best_rival - best_particle) / ranges.size, c.recovery_watch_drift, c.recovery_watch_evidence
+        )
 
     def _global_guesses(self, count: int, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """``count`` poses ``(count, 3)`` over free space, each drawn from ``recovery_candidates`` uniform ones by

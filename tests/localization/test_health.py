@@ -133,3 +133,14 @@ def test_only_a_pose_far_off_starts_a_search():
     assert detector.update(1.0, 0.6) and not detector_says_searching(detector, 0.4)  # a false alarm's level
     assert detector.update(2.0, 0.2) and detector_says_searching(detector, 0.4)  # a kidnapping's
     assert not detector_says_searching(LostDetector(HealthConfig()), 0.4)  # no health yet
+
+
+def test_a_pose_flagged_lost_on_other_evidence_is_found_once_the_health_climbs_back():
+    detector = LostDetector(HealthConfig(health_time_constant=0.5))
+    detector.update(0.0, 1.0)  # the baseline: 1.0
+    detector.flag_lost()
+    assert detector.lost and detector.smoothed == pytest.approx(0.8)  # lost_below x baseline
+    # Scans of health 1.0 every 0.1 s: the gap of 0.2 shrinks by exp(-0.2) a scan, below found_above's 0.1 at the
+    # 4th (0.2 exp(-0.6) = 0.110, 0.2 exp(-0.8) = 0.090).
+    verdicts = [detector.update(0.1 * k, 1.0) for k in range(1, 5)]
+    assert verdicts == [True, True, True, False]

@@ -355,6 +355,53 @@ def test_global_guesses_are_drawn_where_the_scan_fits(room, room_sensor):
     assert near_truth(30) > 0.05
 
 
+def mirror_room(resolution=0.05):
+    """An 8 m x 5 m room with a 1 m pillar off its centre: a pose and its image turned half a turn about the centre
+    see the same walls, and only the pillar tells them apart."""
+    nx, ny = round(8.0 / resolution), round(5.0 / resolution)
+    free = np.zeros((ny, nx), dtype=bool)
+    free[1:-1, 1:-1] = True
+    free[round(1.0 / resolution) : round(2.0 / resolution), round(2.0 / resolution) : round(3.0 / resolution)] = False
+    return OccupancyGrid(~free, np.ones_like(free), resolution, [0.0, 0.0, 0.0], name="mirror_room")
+
+
+@pytest.fixture(scope="module")
+def mirror(tmp_path_factory):
+    grid = mirror_room()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("LOCALIZATION_CACHE_DIR", str(tmp_path_factory.mktemp("lookup-cache")))
+        return grid, SensorModel(grid, range_method="lookup")
+
+
+@pytest.mark.parametrize("seed", [1, 3, 5])
+def test_the_watch_finds_a_car_carried_to_the_mirror_image_of_its_estimate(mirror, seed):
+    grid, sensor_model = mirror
+    scanner = range_method(grid, "exact")
+    before = trajectory([1.0, 3.8, 0.0], 0.3, np.zeros(40))
+    x, y, theta = before[-1]
+    after = trajectory([8.0 - x, 5.0 - y, theta + np.pi], 0.3, np.zeros(200))  # turned about the centre (4, 2.5)
+
+    def errors_after_the_kidnap(watch):
+        rng = np.random.default_rng(seed)
+        pf = ParticleFilter(
+            grid,
+            200,
+            rng=np.random.default_rng(seed + 1),
+            sensor_model=sensor_model,
+            kld_sampling=False,
+            recovery_watch_candidates=watch,
+        )
+        pf.initialize(before[0])
+        assert position_errors(drive(pf, scanner, before, rng), before).max() < 0.1
+        return position_errors(drive(pf, scanner, after, rng), after)
+
+    # Nearly every beam agrees with the mirror image (health 0.88), so the lost detector alone never flags it.
+    assert errors_after_the_kidnap(0)[-20:].min() > 3.0
+    # The watch's rivals near the true pose beat it on the pillar's beams: back within 130 scans in these seeds.
+    errors = errors_after_the_kidnap(100)
+    assert _first_back(errors) < 130 and errors[-20:].max() < 0.1
+
+
 def test_predict_every_other_particle_moves_half_the_cloud_and_leaves_the_rest():
     pf = ParticleFilter(box_room(6.0), 7, deterministic=True, range_method="exact", kld_sampling=False)
     pf.initialize(np.array([0.0, 0.0, 0.5]), std=np.array([0.3, 0.3, 0.2]))

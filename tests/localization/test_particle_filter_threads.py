@@ -129,6 +129,12 @@ def _replay(pf, order, odometry, scans):
             pf.update(scans[k], SCAN_ANGLES)
 
 
+def _operations(recorder):
+    """The recorded predicts and updates in lock order: a predict moves the particles and then the watch's rival
+    poses, and an update scores both, two model calls each, one after the other under the lock."""
+    return [call for call, _ in itertools.groupby(recorder.order)]
+
+
 def _switches(order):
     return sum(a[0] != b[0] for a, b in itertools.pairwise(order))
 
@@ -191,7 +197,7 @@ def test_concurrent_predict_update_and_reads_equal_the_serial_replay_in_lock_ord
     assert all(np.all(np.isfinite(estimate)) for estimate in update_estimates)
 
     # The lock serialised the model calls, each thread's calls came in its own order, and the two interleaved.
-    order = recorder.order
+    order = _operations(recorder)
     assert recorder.overlaps == 0
     assert [k for kind, k in order if kind == "predict"] == list(range(NUM_PREDICTS))
     assert [k for kind, k in order if kind == "update"] == list(range(NUM_UPDATES))
@@ -200,7 +206,7 @@ def test_concurrent_predict_update_and_reads_equal_the_serial_replay_in_lock_ord
     # Replaying the recorded order serially on a fresh filter gives the same particles and weights, bit for bit.
     serial, serial_recorder = _build_filter(grid, odometry, scans)
     _replay(serial, order, odometry, scans)
-    assert serial_recorder.order == order
+    assert _operations(serial_recorder) == order
     np.testing.assert_array_equal(serial.particles, pf.particles)
     np.testing.assert_array_equal(serial.weights, pf.weights)
     np.testing.assert_array_equal(serial.estimate(), pf.estimate())
