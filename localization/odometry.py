@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from localization.geometry import integrate_twist
+from localization.geometry import compose, integrate_twist, inverse
 
 DEFAULT_MAX_DT = 0.5
 """Longest interval, s, one message's twist is integrated over (the VESC publishes at about 50 Hz)."""
@@ -54,8 +54,10 @@ class TwistIntegrator:
 
     :meth:`advance` extrapolates the latest twist up to a later time (a scan's stamp), so that the particles are
     where the car is when the scan was taken even if the odometry message just before it is still on its way. A
-    message stamped within the stretch already extrapolated is then late, not wrong: it yields no odometry and no
-    warning, and its twist becomes the one extrapolated next. Extrapolation never goes more than ``max_dt`` past
+    message stamped within the stretch already extrapolated is then late, not wrong: it yields no warning, and the
+    correction that makes that stretch its own twist's rather than the one extrapolated (nothing when the twists
+    are the same), so that a node whose odometry queue falls behind its scans loses none of the motion; its twist
+    becomes the one extrapolated next. Extrapolation never goes more than ``max_dt`` past
     the newest message, so a scan stamped far ahead cannot make the later messages late.
 
     Parameters
@@ -174,10 +176,15 @@ class TwistIntegrator:
         self._backward_stamp = None
         late = previous is not None and self._message_stamp is not None and self._message_stamp < stamp <= previous
         if previous is None or late:
-            # The first message; or one whose stretch advance() has already extrapolated.
+            # The first message; or one whose stretch advance() has already extrapolated with the twist before it.
             self._previous_stamp = stamp if previous is None else previous
+            correction = None
+            if late and self._twist is not None and self._twist != (vx, vy, omega):
+                span = previous - self._message_stamp
+                correction = compose(inverse(integrate_twist(*self._twist, span)), integrate_twist(vx, vy, omega, span))
+                correction.flags.writeable = False
             self._message_stamp, self._twist = stamp, (vx, vy, omega)
-            return OdometryStep(None, None)
+            return OdometryStep(correction, None)
         if stamp <= previous and (backward is None or stamp <= backward):
             self._backward_stamp = stamp
             return OdometryStep(

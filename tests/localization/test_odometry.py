@@ -191,9 +191,11 @@ def test_advance_extrapolates_the_latest_twist_and_a_late_message_is_absorbed():
     # A scan at 0.03 s: the last twist (2 m/s) carries the particles 0.02 m further.
     np.testing.assert_allclose(twists.advance(0.03).odometry, [0.02, 0.0, 0.0])
     assert twists.advance(0.03).odometry is None  # already there
-    # The message stamped 0.025 s arrives late: covered by the extrapolation, so no motion and no warning.
+    # The message stamped 0.025 s arrives late, within the extrapolation: 0.02 -> 0.03 s becomes its 3 m/s, 0.03 m,
+    # not the 0.02 m extrapolated, so it moves the particles 0.01 m on, without a warning.
     late = twists.step(0.025, 3.0, 0.0, 0.0)
-    assert late.odometry is None and late.warning is None
+    np.testing.assert_allclose(late.odometry, [0.01, 0.0, 0.0], atol=1e-15)
+    assert late.warning is None
     # The next one integrates its own twist from 0.03 s, where integration stands.
     after = twists.step(0.04, 4.0, 0.0, 0.0)
     np.testing.assert_allclose(after.odometry, [0.04, 0.0, 0.0])
@@ -202,6 +204,19 @@ def test_advance_extrapolates_the_latest_twist_and_a_late_message_is_absorbed():
     assert "not after the previous stamp" in twists.step(0.01, 1.0, 0.0, 0.0).warning
     twists.step(1.0, 1.0, 0.0, 0.5)
     np.testing.assert_allclose(twists.advance(3.0).odometry, integrate_twist(1.0, 0.0, 0.5, twists.max_dt))
+
+
+def test_a_late_turn_corrects_the_stretch_extrapolated_straight():
+    twists = TwistIntegrator()
+    twists.step(0.0, 1.0, 0.0, 0.0)
+    twists.step(0.1, 1.0, 0.0, 0.0)
+    np.testing.assert_allclose(twists.advance(0.3).odometry, [0.2, 0.0, 0.0])  # straight on at 1 m/s
+    # The message of 0.2 s says the car was turning at 1 rad/s: the 0.2 s from 0.1 s are an arc, and the particles
+    # at the end of the straight 0.2 m are carried to the arc's end.
+    late = twists.step(0.2, 1.0, 0.0, 1.0)
+    arc = integrate_twist(1.0, 0.0, 1.0, 0.2)  # [sin 0.2, 1 - cos 0.2, 0.2]
+    np.testing.assert_allclose(compose([0.2, 0.0, 0.0], late.odometry), arc, atol=1e-15)
+    np.testing.assert_allclose(arc, [np.sin(0.2), 1 - np.cos(0.2), 0.2], atol=1e-15)
 
 
 def test_a_scan_stamped_an_hour_ahead_cannot_make_the_later_messages_late():

@@ -95,16 +95,21 @@ def filter_parameters(**changes):
 
 
 class Recorder:
-    """What the bridge publishes, recorded on the harness's node (deep queues, so that nothing is dropped here)."""
+    """What the bridge publishes, recorded on the harness's node (deep queues, so that nothing is dropped here).
 
-    def __init__(self, harness):
+    With ``sensors=False`` only the ground truth is recorded: a real-time run then leaves the filter, which shares
+    this process, the time that taking every scan and odometry message would cost.
+    """
+
+    def __init__(self, harness, sensors=True):
         node = harness.node
         self.scans, self.odometry, self.clock = [], [], []
         self.truth = {}
-        node.create_subscription(LaserScanMsg, "/scan", self.scans.append, DEEP_SENSOR_QOS)
-        node.create_subscription(OdometryMsg, "/odom", self.odometry.append, 5000)
         node.create_subscription(OdometryMsg, "/ground_truth", self._on_truth, 5000)
-        node.create_subscription(Clock, "/clock", self.clock.append, 5000)
+        if sensors:
+            node.create_subscription(LaserScanMsg, "/scan", self.scans.append, DEEP_SENSOR_QOS)
+            node.create_subscription(OdometryMsg, "/odom", self.odometry.append, 5000)
+            node.create_subscription(Clock, "/clock", self.clock.append, 5000)
 
     def _on_truth(self, msg):
         self.truth[stamp_to_nanoseconds(msg.header.stamp)] = msg
@@ -159,12 +164,12 @@ def test_bridge_and_filter_on_one_executor_localise_the_car_on_the_stata_loop(ha
 
 
 def test_the_bridge_process_and_an_in_process_filter_with_sim_time_localise_the_car(harness, stata_loop, tmp_path):
-    recorder = Recorder(harness)
+    recorder = Recorder(harness, sensors=False)
     pf = harness.start_filter(**filter_parameters(map_yaml="stata_basement", use_sim_time=True))
     log_path = tmp_path / "bridge.log"
     with log_path.open("w") as log:
         process = subprocess.Popen(
-            [*BRIDGE_COMMAND, "-p", f"scenario:={stata_loop()}", "-p", "rate:=1.0"],
+            [*BRIDGE_COMMAND, "-p", f"scenario:={stata_loop()}", "-p", "rate:=0.5"],
             stdout=log,
             stderr=subprocess.STDOUT,
         )
@@ -191,9 +196,10 @@ def test_the_bridge_process_and_an_in_process_filter_with_sim_time_localise_the_
         f"two processes: {processed}/{published} scans, median error {median:.3f} m, p99 {p99:.3f} m, max "
         f"{errors.max():.3f} m"
     )
-    # Two processes in real time: a starved core can drop a run of scans. Quiet or next to two busy loops, this run
-    # keeps a p99 of 0.040-0.048 m; 1 run in about 14 on a loaded machine peaked at 0.41 m, and one fresh-clone CI
-    # run (751 of 800 scans) had a p99 of 0.195 m. So the bounds are the median's, a stall's p99, and never lost.
+    # Two processes on sim time, the bridge at half real time. At real time a starved core dropped runs of scans
+    # and delayed the rest: next to three busy loops, 5 runs processed 580-720 of 800 scans with errors of 0.2-1.8 m,
+    # and one fresh-clone CI run had a p99 of 0.533 m; at half real time the same load left 774-788 processed and
+    # every error under 0.2 m. The bounds stay the median's, a stall's p99, and never lost.
     assert median < MAX_ERROR_M / 2, f"median error {median:.3f} m over {errors.size} estimates"
     assert p99 < 2 * MAX_ERROR_M, f"p99 error {p99:.3f} m over {errors.size} estimates"
     assert errors.max() < LOST_ERROR_M, f"max error {errors.max():.3f} m: lost"
