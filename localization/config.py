@@ -126,11 +126,12 @@ class FilterConfig:
         minimum=0.0,
     )
     recovery_watch_candidates: int = setting(
-        30,
+        0,
         "health recovery: while the pose is not flagged lost, this many new poses over free space are scored on "
         "each scan with the best rivals kept from the scans before, away from the estimate; once they have beaten "
         "every particle by recovery_watch_evidence, the pose is flagged lost and searched for over the whole map "
-        "at once (0: only the lost detector starts a search)",
+        "at once (0, the default: only the lost detector starts a search; 30 finds a mirror-image kidnap, but "
+        "made false jumps on unseen drives)",
         "poses",
         minimum=0,
     )

@@ -355,7 +355,8 @@ class ParticleFilter:
         with self._lock:
             if every == 1:
                 self._particles = self._moved(self._particles, odometry)
-                self._rivals.poses = self.motion_model.evaluate(self._rivals.poses, odometry)
+                if self._rivals.poses.size:
+                    self._rivals.poses = self.motion_model.evaluate(self._rivals.poses, odometry)
             else:
                 particles = self._particles.copy()
                 particles[::every] = self._moved(particles[::every], odometry)

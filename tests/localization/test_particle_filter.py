@@ -398,7 +398,7 @@ def test_the_watch_finds_a_car_carried_to_the_mirror_image_of_its_estimate(mirro
     # Nearly every beam agrees with the mirror image (health 0.88), so the lost detector alone never flags it.
     assert errors_after_the_kidnap(0)[-20:].min() > 3.0
     # The watch's rivals near the true pose beat it on the pillar's beams: back within 130 scans in these seeds.
-    errors = errors_after_the_kidnap(100)
+    errors = errors_after_the_kidnap(30)
     assert _first_back(errors) < 130 and errors[-20:].max() < 0.1
 
 
