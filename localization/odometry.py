@@ -180,6 +180,7 @@ class TwistIntegrator:
             self._previous_stamp = stamp if previous is None else previous
             correction = None
             if late and self._twist is not None and self._twist != (vx, vy, omega):
+                assert previous is not None and self._message_stamp is not None  # what late means
                 span = previous - self._message_stamp
                 correction = compose(inverse(integrate_twist(*self._twist, span)), integrate_twist(vx, vy, omega, span))
                 correction.flags.writeable = False
