@@ -110,12 +110,13 @@ def test_global_localisation_finds_the_pose_in_an_asymmetric_room(room, room_sen
     assert errors[-40:].max() < 0.1
 
 
-def kidnapped_run(grid, sensor_model, recovery, seed, num_particles=1000, **settings):
-    """Track at one pose for 1 s, then the car is carried 5 m away; returns the position errors after that."""
+def kidnapped_run(grid, sensor_model, recovery, seed, num_particles=1000, before=None, after=None, **settings):
+    """Track along ``before`` (by default 1 s at one pose), then the car is carried to ``after`` (by default 5 m
+    away, standing); returns the position errors after that."""
     rng = np.random.default_rng(seed)
     scanner = range_method(grid, "exact")
-    before = trajectory([1.0, 1.0, 0.0], 0.5, np.zeros(40))
-    after = trajectory([6.0, 1.5, 2.0], 0.0, np.zeros(200))
+    before = trajectory([1.0, 1.0, 0.0], 0.5, np.zeros(40)) if before is None else before
+    after = trajectory([6.0, 1.5, 2.0], 0.0, np.zeros(200)) if after is None else after
     pf = ParticleFilter(
         grid,
         num_particles,
@@ -376,24 +377,12 @@ def mirror(tmp_path_factory):
 @pytest.mark.parametrize("seed", [1, 3, 5])
 def test_the_watch_finds_a_car_carried_to_the_mirror_image_of_its_estimate(mirror, seed):
     grid, sensor_model = mirror
-    scanner = range_method(grid, "exact")
     before = trajectory([1.0, 3.8, 0.0], 0.3, np.zeros(40))
     x, y, theta = before[-1]
     after = trajectory([8.0 - x, 5.0 - y, theta + np.pi], 0.3, np.zeros(200))  # turned about the centre (4, 2.5)
 
     def errors_after_the_kidnap(watch):
-        rng = np.random.default_rng(seed)
-        pf = ParticleFilter(
-            grid,
-            200,
-            rng=np.random.default_rng(seed + 1),
-            sensor_model=sensor_model,
-            kld_sampling=False,
-            recovery_watch_candidates=watch,
-        )
-        pf.initialize(before[0])
-        assert position_errors(drive(pf, scanner, before, rng), before).max() < 0.1
-        return position_errors(drive(pf, scanner, after, rng), after)
+        return kidnapped_run(grid, sensor_model, "health", seed, 200, before, after, recovery_watch_candidates=watch)
 
     # Nearly every beam agrees with the mirror image (health 0.88), so the lost detector alone never flags it.
     assert errors_after_the_kidnap(0)[-20:].min() > 3.0
