@@ -20,6 +20,10 @@ the pose is lost (:class:`~localization.health.LostDetector`). Recovery (``recov
   drawn over free space when its fast average falls below its slow one;
 - ``"off"``.
 
+With ``"health"``, an opt-in watch (``recovery_watch_candidates`` > 0, :mod:`localization.rival_poses`) also flags
+a pose that is not flagged lost, and searches the whole map at once, when rival poses far from the estimate keep
+fitting the scans better than every particle (a cloud in a room's mirror image).
+
 Injected particles count in the estimate, its covariance and the convergence only once a scan has weighed them, so
 that a handful of random guesses across the map does not drag the estimate away from a well-localised cloud. With
 ``kld_sampling`` on, each resampling draws as many particles as KLD sampling asks for
@@ -566,17 +570,14 @@ class ParticleFilter:
         candidates = self.grid.sample_free_poses(count, self.rng)
         return candidates, np.nan_to_num(self.sensor_model.log_likelihood(candidates, ranges, angles), nan=-np.inf)
 
-    def _fits_better_elsewhere(
-        self, log_likelihood: np.ndarray, ranges: np.ndarray, angles: np.ndarray, count: int | None = None
-    ) -> bool:
-        """Whether one of ``count`` poses drawn over free space (by default ``recovery_candidates`` x N) explains
-        the scan (``ranges`` ``(B,)`` m at ``angles`` ``(B,)`` rad) better than every particle does
-        (``log_likelihood`` ``(N,)``), by ``recovery_margin`` per beam: the evidence that the pose is really off."""
-        if count is None:
-            count = self.config.recovery_candidates * self.num_particles if self.config.recovery_candidates > 1 else 0
-        if count == 0 or ranges.size == 0:
+    def _fits_better_elsewhere(self, log_likelihood: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> bool:
+        """Whether one of ``recovery_candidates`` x N poses drawn over free space explains the scan (``ranges``
+        ``(B,)`` m at ``angles`` ``(B,)`` rad) better than every particle does (``log_likelihood`` ``(N,)``), by
+        ``recovery_margin`` per beam: the evidence that a pose flagged lost is really off."""
+        per_particle = self.config.recovery_candidates
+        if per_particle == 1 or ranges.size == 0:
             return False
-        _, scores = self._scored_candidates(count, ranges, angles)
+        _, scores = self._scored_candidates(per_particle * self.num_particles, ranges, angles)
         best_particle = np.max(np.nan_to_num(log_likelihood, nan=-np.inf))
         return bool(np.max(scores) - best_particle > self.config.recovery_margin * ranges.size)
 
