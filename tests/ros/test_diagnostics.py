@@ -37,10 +37,19 @@ def car_at(grid, pose, speed=0.0):
     return SyntheticCar(grid, pose, speed=speed, lidar_offset_x=0.275, rng=np.random.default_rng(7))
 
 
-def wait_for_status(harness, level, after=0):
-    """Spin until a status at ``level`` arrives after the first ``after`` ones; that status, or None."""
-    found = harness.spin_until(lambda: any(s.level == level for s in harness.statuses()[after:]))
-    return next(s for s in harness.statuses()[after:] if s.level == level) if found else None
+def values_of(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def wait_for_status(harness, level, after=0, where=lambda status: True):
+    """Spin until a status at ``level`` for which ``where`` holds arrives after the first ``after`` ones; that
+    status, or None."""
+
+    def wanted(status):
+        return status.level == level and where(status)
+
+    found = harness.spin_until(lambda: any(wanted(s) for s in harness.statuses()[after:]))
+    return next(s for s in harness.statuses()[after:] if wanted(s)) if found else None
 
 
 def test_a_tracking_filter_publishes_each_scans_health_and_ok_then_warn_once_the_scans_stop(harness, grid):
@@ -56,12 +65,19 @@ def test_a_tracking_filter_publishes_each_scans_health_and_ok_then_warn_once_the
         assert harness.health[-1].data == np.float32(pf.latest_estimate.health)
     assert pf.latest_estimate.health > 0.8 and not pf.latest_estimate.lost
 
-    # The timer's next status, every 0.1 s, comes well within the second after which a pause is a warning.
-    ok = wait_for_status(harness, DiagnosticStatus.OK, after=len(harness.statuses()))
-    assert ok is not None, [(s.level, s.message) for s in harness.statuses()]
+    # The timer's next status, every 0.1 s, comes well within the second after which a pause is a warning. One the
+    # timer built while the last scan was being used may arrive after that scan's pose: the test waits for the
+    # status that counts every scan.
+    ok = wait_for_status(
+        harness,
+        DiagnosticStatus.OK,
+        after=len(harness.statuses()),
+        where=lambda status: values_of(status).get("scans used") == str(len(harness.poses)),
+    )
+    assert ok is not None, [(s.level, s.message, values_of(s).get("scans used")) for s in harness.statuses()]
     assert (ok.name, ok.hardware_id) == (NAME, "particle_filter")
     assert ok.message.startswith("tracking")
-    values = {kv.key: kv.value for kv in ok.values}
+    values = values_of(ok)
     assert values["lost"] == "false" and values["particles"] == "200"
     assert 0.8 < float(values["health"]) <= 1.0
     assert int(values["scans used"]) == pf.scans_used == len(harness.poses)
@@ -72,7 +88,7 @@ def test_a_tracking_filter_publishes_each_scans_health_and_ok_then_warn_once_the
     stale = wait_for_status(harness, DiagnosticStatus.WARN, after=len(harness.statuses()))
     assert stale is not None and stale.message.startswith("no scan used for")
     # The value is printed to 0.01 s: just past the limit reads as the limit itself.
-    assert float({kv.key: kv.value for kv in stale.values}["seconds since last scan"]) >= NO_SCAN_WARNING_S
+    assert float(values_of(stale)["seconds since last scan"]) >= NO_SCAN_WARNING_S
 
 
 def test_a_lost_filter_is_an_error_at_once_and_publishes_an_inflated_covariance(harness, grid):
@@ -104,5 +120,5 @@ def test_a_lost_filter_is_an_error_at_once_and_publishes_an_inflated_covariance(
     error = wait_for_status(harness, DiagnosticStatus.ERROR)
     assert error is not None, [(s.level, s.message) for s in harness.statuses()]
     assert error.message.startswith("lost")
-    assert {kv.key: kv.value for kv in error.values}["lost"] == "true"
+    assert values_of(error)["lost"] == "true"
     assert harness.wait_for_warning("localization: lost", level=Log.ERROR)
