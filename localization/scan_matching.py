@@ -33,9 +33,22 @@ another hallway's under 40 %."""
 SEARCH_BEAMS = 6
 """The older scan's points within this many (matched) beams of a point's bearing are searched for its match."""
 
-SETTLED_M = 1e-4
-SETTLED_RAD = 1e-4
-"""The iterations stop once a step moves the pose by less than these (metres, radians) at the final gate."""
+SETTLED_M = 1e-3
+SETTLED_RAD = 1e-3
+"""The iterations stop once a step moves the pose by less than these (metres, radians) at the final gate. A tenth
+of the 0.015 m spread of one match: finer, and the matches that swap in and out at the gate's edge keep the steps
+from ever settling (90 of 97 returns matched at 0.007 m, against a wall the car was pinned to)."""
+
+GATE_M = (0.5, 0.1)
+"""A match farther than this is left out: the first iteration's gate, halved each iteration down to the second,
+metres."""
+
+CLEARLY_BETTER_SHARE = 0.05
+"""Share of a scan's returns by which a fit from a later guess must beat the first guess's (:func:`best_match`)."""
+
+TURN_GUESS_TRUNCATE_M = 0.5
+"""In :func:`turn_guess`, a difference of ranges counts at most this much, metres: a beam that sees past a corner
+in one scan and not the other does not outweigh the rest."""
 
 _DAMPING = 1e-6
 """Levenberg damping of each Gauss-Newton step, times ``trace(H)``."""
@@ -184,6 +197,57 @@ def _icp(
     return matches, sum_sq, converged
 
 
+@numba.njit(cache=True)
+def _best_bearing_shift(older: np.ndarray, newer: np.ndarray, max_shift: int, truncate_m: float) -> int:
+    """The shift ``k`` (beams) for which ``older[i + k]`` is nearest ``newer[i]`` over the beams both returned,
+    in mean truncated absolute difference; 0 when no shift pairs :data:`MIN_MATCHES` returns."""
+    n = older.shape[0]
+    best_shift = 0
+    best_cost = math.inf
+    for k in range(-max_shift, max_shift + 1):
+        total = 0.0
+        pairs = 0
+        for i in range(max(0, -k), min(n, n - k)):
+            a = older[i + k]
+            b = newer[i]
+            if math.isfinite(a) and math.isfinite(b):
+                total += min(abs(a - b), truncate_m)
+                pairs += 1
+        if pairs >= MIN_MATCHES and total / pairs < best_cost:
+            best_cost = total / pairs
+            best_shift = k
+    return best_shift
+
+
+def turn_guess(older_ranges: np.ndarray, newer_ranges: np.ndarray, angles: np.ndarray, max_turn_rad: float) -> float:
+    """The lidar's turn between two scans from their range profiles alone, for a guess to start ICP from.
+
+    A lidar that turns by ``theta`` sees at bearing ``a`` what it saw before at ``a + theta``: the newer ranges are
+    the older ones shifted by ``theta`` over the bearing step, give or take what the translation changes. The shift
+    with the least mean absolute difference (each truncated at :data:`TURN_GUESS_TRUNCATE_M`) is taken. It finds
+    the spin of a car knocked round by a collision, which no odometry saw and which ICP from no turn cannot reach:
+    0.3 rad moves the points of a wall 5 m off by 1.5 m.
+
+    Parameters
+    ----------
+    older_ranges, newer_ranges, angles
+        As for :func:`match_scans`.
+    max_turn_rad : float
+        The largest turn searched, either way, radians.
+
+    Returns
+    -------
+    float
+        The turn, radians, a whole number of bearing steps; 0 when the scans share too few returns.
+    """
+    angles = np.asarray(angles, dtype=float)
+    step = (angles[-1] - angles[0]) / (len(angles) - 1)
+    max_shift = min(len(angles) - 1, int(max_turn_rad / abs(step)))
+    older = np.asarray(older_ranges, dtype=float)
+    newer = np.asarray(newer_ranges, dtype=float)
+    return float(_best_bearing_shift(older, newer, max_shift, TURN_GUESS_TRUNCATE_M) * step)
+
+
 def scan_points(ranges: np.ndarray, range_min: float, range_max: float, scale: float) -> np.ndarray:
     """A scan's beams as points, NaN where a beam has no return.
 
@@ -211,7 +275,7 @@ def match_scans(
     newer_ranges: np.ndarray,
     angles: np.ndarray,
     guess: np.ndarray,
-    gate_m: tuple[float, float] = (0.5, 0.1),
+    gate_m: tuple[float, float] = GATE_M,
     max_iterations: int = 30,
 ) -> ScanMatch:
     """The newer scan's lidar pose in the older one's frame.
@@ -269,3 +333,39 @@ def match_scans(
     rms = math.sqrt(sum_sq / matches) if matches else math.nan
     enough = matches >= max(MIN_MATCHES, MIN_OVERLAP * np.count_nonzero(keep))
     return ScanMatch(motion, information, int(matches), rms, bool(converged and enough))
+
+
+def best_match(older_ranges: np.ndarray, newer_ranges: np.ndarray, angles: np.ndarray, guesses: list) -> ScanMatch:
+    """:func:`match_scans` from each guess, and the answer from the first unless another fits clearly better.
+
+    ICP from one guess settles in the nearest fit, which is a wrong one when the guess is far off: a car whose
+    wheels spin against a wall has an odometry guess a turn of 0.3 rad away, which puts the points of a wall 5 m
+    off more than a metre from where they belong, beyond the gate; a second guess, standing still, finds the right
+    fit there. Each answer's misfit is counted in points: one per return of the newer scan left unmatched, plus each
+    match's squared distance over the final gate's square (the truncated quadratic the gate makes of the fit). A
+    later guess's converged answer replaces the one kept when its misfit is lower by more than
+    :data:`CLEARLY_BETTER_SHARE` of the returns, so that in a scene that repeats (ribs along a wall) the first
+    guess decides between fits that are as good.
+
+    Parameters
+    ----------
+    older_ranges, newer_ranges, angles
+        As for :func:`match_scans`.
+    guesses : list of ndarray, shape (3,) each
+        Where to start, m and rad, the most likely first; at least one.
+
+    Returns
+    -------
+    ScanMatch
+    """
+    returns = np.count_nonzero(np.isfinite(np.asarray(newer_ranges, dtype=float)))
+
+    def misfit(match: ScanMatch) -> float:
+        return returns - match.matches + match.matches * (match.rms_m / GATE_M[1]) ** 2
+
+    best = match_scans(older_ranges, newer_ranges, angles, guesses[0])
+    for guess in guesses[1:]:
+        match = match_scans(older_ranges, newer_ranges, angles, guess)
+        if match.converged and (not best.converged or misfit(match) < misfit(best) - CLEARLY_BETTER_SHARE * returns):
+            best = match
+    return best

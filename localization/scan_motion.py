@@ -3,8 +3,9 @@
 The VESC counts wheel turns: a car that skids on a wet floor, slides wide through a turn or spins its wheels against
 a wall moves otherwise than its odometry says, and a particle filter that moves its particles by the odometry alone
 carries the whole cloud off with it. :class:`ScanMotion` matches each scan against a keyframe, the scan of about
-``scan_matching_period`` earlier (:func:`~localization.scan_matching.match_scans`, started from the odometry's
-motion between the two), and compares the two motions over that interval, in base_link:
+``scan_matching_period`` earlier (:func:`~localization.scan_matching.best_match`, started from the odometry's motion
+between the two, from standing still, and from the turn the range profiles show), and compares the two motions over
+that interval, in base_link:
 
 - the wheel odometry's, with the spread of its own error over one interval, ``scan_matching_odometry_std``. On a
   good floor that is millimetres: far less than the motion model's noise, which spreads the particles to keep the
@@ -28,12 +29,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from localization.geometry import compose, inverse, wrap_angle
-from localization.scan_matching import match_scans, scan_points
+from localization.scan_matching import best_match, scan_points, turn_guess
 from localization.sensor_model import SensorConfig
 from localization.settings import check_settings, setting
 
 MAX_KEYFRAME_AGE_S = 1.0
 """A keyframe older than this is replaced rather than matched: the odometry guess is too far off to start from."""
+
+
+MAX_TURN_GUESS_RAD = 0.6
+"""The largest turn between a keyframe and a scan searched for from the range profiles alone: a collision spun the
+simulated car by up to 0.41 rad in 0.125 s, which its odometry did not see."""
 
 
 @dataclass(frozen=True)
@@ -192,7 +198,11 @@ class ScanMotion:
         if not np.array_equal(keyframe.angles, scan.angles):
             return None  # a new scan geometry
         lidar_guess = compose(compose(self._lidar_inverse, odometry), self._lidar)
-        match = match_scans(keyframe.ranges, scan.ranges, scan.angles, lidar_guess)
+        guesses = [lidar_guess, np.zeros(3)]
+        turn = turn_guess(keyframe.ranges, scan.ranges, scan.angles, MAX_TURN_GUESS_RAD)
+        if turn != 0.0:
+            guesses.append(np.array([0.0, 0.0, turn]))
+        match = best_match(keyframe.ranges, scan.ranges, scan.angles, guesses)
         if not match.converged:
             return None
         fused = self._fused_motion(odometry, match.motion, match.information)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -39,6 +41,26 @@ ROOM = [
 ]
 # Two parallel walls, 2 m apart and 200 m long: nothing along the hallway to see.
 HALLWAY = [((-100.0, -1.0), (100.0, -1.0)), ((-100.0, 1.0), (100.0, 1.0))]
+
+
+def _ribs(x_m, y_from_m, y_to_m, pitch_m, depth_m):
+    """A wall along y at ``x_m`` whose face zigzags ``depth_m`` deep every ``pitch_m``, as segments."""
+    corners = [
+        (x_m + depth_m * (k % 2), y_from_m + k * pitch_m) for k in range(round((y_to_m - y_from_m) / pitch_m) + 1)
+    ]
+    return list(itertools.pairwise(corners))
+
+
+def _pillar(x_m, y_m, half_m):
+    corners = [(x_m - half_m, y_m - half_m), (x_m + half_m, y_m - half_m), (x_m + half_m, y_m + half_m)]
+    corners.append((x_m - half_m, y_m + half_m))
+    return list(zip(corners, corners[1:] + corners[:1], strict=True))
+
+
+# A ribbed wall 0.4 m east of the origin, 24 m long (0.3 m pitch, 0.1 m deep), and three pillars 5-10 m to the
+# west: a car at the origin facing along the wall sees mostly the ribs, which repeat every 0.6 m.
+RIBBED_WALL = _ribs(0.4, -12.0, 12.0, 0.3, 0.1) + _pillar(-6.0, 3.0, 0.3) + _pillar(-4.0, -5.0, 0.3)
+RIBBED_WALL += _pillar(-7.0, 8.0, 0.4)
 
 
 def segment_scan(segments, pose, angles, noise_m=0.0, rng=None):

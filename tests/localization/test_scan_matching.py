@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from conftest import HALLWAY, ROOM, segment_scan
+from conftest import HALLWAY, RIBBED_WALL, ROOM, segment_scan
 
 from localization.geometry import compose
-from localization.scan_matching import MIN_MATCHES, match_scans, scan_points
+from localization.scan_matching import MIN_MATCHES, best_match, match_scans, scan_points, turn_guess
 
 ANGLES = np.linspace(-math.radians(135.0), math.radians(135.0), 271)
 MAX_RANGE_M = 10.0
@@ -68,6 +68,64 @@ def test_a_bare_hallway_leaves_the_motion_along_it_at_the_guess_and_says_so():
     eigenvalues, eigenvectors = np.linalg.eigh(match.information)
     assert eigenvalues[0] < 1e-6 * eigenvalues[-1]
     assert abs(eigenvectors[0, 0]) == pytest.approx(1.0, abs=1e-3)  # the blind direction is x, along the walls
+
+
+PINNED = np.array([0.0, 0.0, 1.3])  # facing along the ribbed wall, 0.4 m from it
+SPINNING_WHEELS_GUESS = np.array([0.24, 0.1, 0.27])  # what 0.1 s of odometry says, at 2.4 m/s and steering
+
+
+def test_a_guess_far_off_settles_in_a_wrong_fit_and_standing_still_as_a_second_guess_finds_the_right_one():
+    scan = ranges_in(RIBBED_WALL, PINNED)
+    trapped = match_scans(scan, scan, ANGLES, SPINNING_WHEELS_GUESS)
+    # The trap this guards against: a converged answer one rib pair along the wall, on 81 of the 112 returns.
+    assert trapped.converged
+    assert np.hypot(*trapped.motion[:2]) > 0.5
+    match = best_match(scan, scan, ANGLES, [SPINNING_WHEELS_GUESS, np.zeros(3)])
+    assert match.converged
+    np.testing.assert_allclose(match.motion, np.zeros(3), atol=1e-3)
+    assert match.matches > 0.9 * np.count_nonzero(np.isfinite(scan))
+
+
+@pytest.mark.parametrize("motion", [SPINNING_WHEELS_GUESS, (0.6, 0.0, 0.0)])
+def test_when_the_car_moved_as_the_odometry_says_its_guess_is_kept(motion):
+    # 0.6 m along the ribs is two pitches: standing still fits as well there (one more match, at 0.2 mm), and the
+    # first guess decides.
+    motion = np.asarray(motion, dtype=float)
+    older = ranges_in(RIBBED_WALL, PINNED)
+    newer = ranges_in(RIBBED_WALL, compose(PINNED, motion))
+    match = best_match(older, newer, ANGLES, [motion, np.zeros(3)])
+    assert match.converged
+    # Every rib is a corner, where two neighbouring points on different faces stand for a segment that is not there.
+    np.testing.assert_allclose(match.motion, motion, atol=3e-3)
+
+
+@pytest.mark.parametrize("motion", [(0.0, 0.0, 0.3), (0.1, -0.1, 0.35), (0.05, 0.0, -0.4)])
+def test_the_turn_guess_reads_a_spin_off_the_range_profiles(motion):
+    start = np.array([0.5, -1.0, 0.3])
+    older = ranges_in(ROOM, start)
+    newer = ranges_in(ROOM, compose(start, np.array(motion)))
+    # A whole number of 1-degree bearing steps, and the translation's parallax costs about one more.
+    assert turn_guess(older, newer, ANGLES, 0.6) == pytest.approx(motion[2], abs=2 * math.radians(1.0))
+
+
+def test_a_spin_standing_still_cannot_reach_is_found_from_the_turn_guess():
+    start = np.array([0.5, -1.0, 0.3])
+    motion = np.array([0.05, -0.1, 0.5])  # knocked round by a collision, while the odometry says straight on
+    older = ranges_in(ROOM, start)
+    newer = ranges_in(ROOM, compose(start, motion))
+    guesses = [np.array([0.25, 0.0, 0.0]), np.zeros(3)]
+    assert not best_match(older, newer, ANGLES, guesses).converged
+    guesses.append(np.array([0.0, 0.0, turn_guess(older, newer, ANGLES, 0.6)]))
+    match = best_match(older, newer, ANGLES, guesses)
+    assert match.converged
+    np.testing.assert_allclose(match.motion, motion, atol=2e-3)
+
+
+def test_the_turn_guess_is_no_turn_when_the_scans_share_too_few_returns():
+    older = ranges_in(ROOM, np.array([0.5, -1.0, 0.3]))
+    newer = ranges_in(ROOM, compose(np.array([0.5, -1.0, 0.3]), np.array([0.0, 0.0, 0.3])))
+    newer[MIN_MATCHES - 1 :] = np.nan
+    assert turn_guess(older, newer, ANGLES, 0.6) == 0.0
 
 
 def test_two_scans_of_different_places_give_no_answer():

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import HALLWAY, ROOM, segment_scan
+from conftest import HALLWAY, RIBBED_WALL, ROOM, segment_scan
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -67,6 +67,25 @@ def test_particles_a_wall_held_are_not_moved_back_from_it():
     # Pinned: the odometry says 0.3 m ahead, the walls stopped every particle, the scans see no motion.
     correction = correction_for(scan_motion(), ROOM, START, [0.03, 0.0, 0.0], [0.0, 0.0, 0.0], moved_share=0.0)
     np.testing.assert_allclose(correction, [0.0, 0.0, 0.0], atol=FUSED_M)
+
+
+def test_wheels_spinning_and_steering_against_a_ribbed_wall_are_undone():
+    # Pinned at an angle, the wall follower steering: the odometry says 0.26 m and 0.27 rad, which puts the ribs'
+    # points past the matcher's gate; the match from standing still finds that the car did not move.
+    step = np.array([0.024, 0.01, 0.027])
+    odometry = np.zeros(3)
+    for _ in range(STEPS):
+        odometry = compose(odometry, step)
+    correction = correction_for(scan_motion(), RIBBED_WALL, np.array([0.0, 0.0, 1.3]), step, np.zeros(3))
+    np.testing.assert_allclose(compose(odometry, correction), np.zeros(3), atol=FUSED_M)
+
+
+def test_a_spin_the_odometry_did_not_see_is_followed():
+    # A collision knocks the car round by 0.35 rad while its odometry says 0.25 m straight on.
+    step = np.array([0.025, 0.0, 0.0])
+    true_motion = np.array([0.06, -0.05, 0.35])
+    correction = correction_for(scan_motion(), ROOM, START, step, true_motion)
+    np.testing.assert_allclose(compose(STEPS * step, correction), true_motion, atol=FUSED_M)
 
 
 def test_along_a_bare_hallway_the_odometry_is_kept_and_the_sideways_slide_is_followed():
