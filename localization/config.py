@@ -35,13 +35,15 @@ FILTER_MODEL_DEFAULTS: dict[str, Any] = {
     "motion_noise_floor": (0.004, 0.004, 0.004),
     "sigma_hit": 2.0,
     "table_width": 0,
+    "beam_skip_distance": 0.5,
 }
 """Where the filter's defaults differ from its models' (the lab's numbers, which ``SensorModel(grid)`` and
 ``MotionModel()`` keep for the lab's API): chosen by measurement over the simulated scenarios and the real logs
 (the README's "Choosing the defaults"). The lab's 0.1 m/m of motion noise cannot follow the slides of a swerve and
 its 8 px (0.4 m at 10 m) hit spread cannot pull a cloud back onto the pose it slid off. Keeping the lab's 0.05 m table
 pixel at any range (``table_width = 0``) keeps the hit spread in metres: the lab's 201 pixels made sigma_hit 0.8 m
-on the real logs' 82 m lasers."""
+on the real logs' 82 m lasers. Leaving out, while tracking, the beams that fewer than 30 % of the particles agree
+with to 0.5 m (nav2 amcl's beam skipping, at its distance) keeps walls the map does not have from pulling the pose."""
 
 PRESETS: dict[str, dict[str, Any]] = {
     "rss_lab": {

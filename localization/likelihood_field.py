@@ -38,7 +38,7 @@ import numpy as np
 from scipy import ndimage
 
 from localization.map import OccupancyGrid
-from localization.sensor_model import LidarModel, SensorConfig
+from localization.sensor_model import LidarModel, SensorConfig, kept_beams
 
 
 @numba.njit(cache=True, parallel=True)
@@ -75,6 +75,53 @@ def _log_likelihood_field(
             else:
                 total += log_off_map
         out[p] = total
+
+
+@numba.njit(cache=True, parallel=True)
+def _log_likelihood_field_skipping(
+    log_field: np.ndarray,
+    log_off_map: float,
+    obstacle_distance: np.ndarray,
+    agree_m: float,
+    min_agreeing: float,
+    max_skipped_share: float,
+    grid_poses: np.ndarray,
+    ends: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    """:func:`_log_likelihood_field` over the beams :func:`~localization.sensor_model.kept_beams` keeps, a beam
+    agreeing with a particle when its end is within ``agree_m`` of an obstacle (``obstacle_distance``, metres per
+    cell); scaled to every beam. Returns how many beams were left out."""
+    height, width = log_field.shape
+    n = grid_poses.shape[0]
+    beams = ends.shape[0]
+    logs = np.empty((n, beams))
+    agrees = np.zeros((n, beams), dtype=np.bool_)
+    for p in numba.prange(n):
+        gx = grid_poses[p, 0]
+        gy = grid_poses[p, 1]
+        c = math.cos(grid_poses[p, 2])
+        s = math.sin(grid_poses[p, 2])
+        for b in range(beams):
+            ex = gx + c * ends[b, 0] - s * ends[b, 1]
+            ey = gy + s * ends[b, 0] + c * ends[b, 1]
+            if 0.0 <= ex < width and 0.0 <= ey < height:  # False for NaN
+                logs[p, b] = log_field[int(ey), int(ex)]
+                agrees[p, b] = obstacle_distance[int(ey), int(ex)] <= agree_m
+            else:
+                logs[p, b] = log_off_map
+    agreeing = np.zeros(beams, dtype=np.int64)
+    for p in range(n):
+        for b in range(beams):
+            agreeing[b] += agrees[p, b]
+    keep, scale = kept_beams(agreeing, np.ones(beams, dtype=np.bool_), min_agreeing, max_skipped_share)
+    for p in numba.prange(n):
+        total = 0.0
+        for b in range(beams):
+            if keep[b]:
+                total += logs[p, b]
+        out[p] = total * scale
+    return beams - np.count_nonzero(keep)
 
 
 def obstacle_distances(grid: OccupancyGrid, max_distance_m: float) -> np.ndarray:
@@ -166,7 +213,11 @@ class LikelihoodFieldModel(LidarModel):
         return scored
 
     def log_likelihood(
-        self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
+        self,
+        particles: np.ndarray,
+        observation: np.ndarray,
+        angles: np.ndarray | None = None,
+        skip_beams: bool = False,
     ) -> np.ndarray:
         """Squashed log-likelihood of a scan at each particle.
 
@@ -178,6 +229,10 @@ class LikelihoodFieldModel(LidarModel):
             Measured ranges, metres.
         angles : ndarray, shape (B,), optional
             Beam angles relative to the lidar, radians; :attr:`beam_angles` when omitted.
+        skip_beams : bool, optional
+            With ``beam_skip_distance`` above 0, leave out the beams whose ends lie farther than it from every
+            obstacle at too many particles (``beam_skip_threshold``, ``beam_skip_error_threshold``) and scale the
+            sum up to every scored beam. :attr:`skipped_beams` says how many were left out.
 
         Returns
         -------
@@ -197,5 +252,20 @@ class LikelihoodFieldModel(LidarModel):
         ends = np.column_stack([reach * np.cos(beam), reach * np.sin(beam)])
         grid_poses = self.lidar_grid_poses(particles)
         out = np.empty(grid_poses.shape[0])
-        _log_likelihood_field(self.log_field, self.log_off_map, grid_poses, ends, out)
+        config = self.config
+        if skip_beams and config.beam_skip_distance > 0:
+            self.skipped_beams = _log_likelihood_field_skipping(
+                self.log_field,
+                self.log_off_map,
+                self.obstacle_distance,
+                config.beam_skip_distance,
+                config.beam_skip_threshold * grid_poses.shape[0],
+                config.beam_skip_error_threshold,
+                grid_poses,
+                ends,
+                out,
+            )
+        else:
+            self.skipped_beams = 0
+            _log_likelihood_field(self.log_field, self.log_off_map, grid_poses, ends, out)
         return out * self.squash_exponent

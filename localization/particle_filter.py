@@ -421,7 +421,10 @@ class ParticleFilter:
             if stamp_s is None:
                 stamp_s = (self._last_scan_s or 0.0) + NOMINAL_SCAN_PERIOD_S
             beam_ranges = ranges[beams]
-            log_likelihood = self.sensor_model.log_likelihood(self._particles, beam_ranges, beam_angles)
+            tracking = not (self._detector.lost or self._searching)
+            log_likelihood = self.sensor_model.log_likelihood(
+                self._particles, beam_ranges, beam_angles, skip_beams=tracking
+            )
             self._weigh(log_likelihood, beams.size, beam_ranges, beam_angles, float(stamp_s))
 
     def beams_for(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

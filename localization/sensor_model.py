@@ -191,6 +191,75 @@ def _log_likelihood_ranges(
         out[p] = total
 
 
+@numba.njit(cache=True)
+def kept_beams(
+    agreeing: np.ndarray, valid: np.ndarray, min_agreeing: float, max_skipped_share: float
+) -> tuple[np.ndarray, float]:
+    """Beam skipping's choice, shared by the sensor models.
+
+    Parameters
+    ----------
+    agreeing : ndarray of int64, shape (B,)
+        How many particles each beam agrees with.
+    valid : ndarray of bool, shape (B,)
+        The beams scored at all.
+    min_agreeing : float
+        Fewest agreeing particles a beam is kept with.
+    max_skipped_share : float
+        When more than this share of the valid beams would be left out, every valid beam is kept.
+
+    Returns
+    -------
+    keep : ndarray of bool, shape (B,)
+    scale : float
+        Valid beams over kept beams (0 when no beam is valid): the factor that brings the sum over the kept beams
+        to the scale of a sum over every valid beam.
+    """
+    keep = valid & (agreeing >= min_agreeing)
+    n_valid = np.count_nonzero(valid)
+    n_kept = np.count_nonzero(keep)
+    if n_kept < (1.0 - max_skipped_share) * n_valid:
+        keep = valid.copy()
+        n_kept = n_valid
+    return keep, (n_valid / n_kept if n_kept else 0.0)
+
+
+@numba.njit(cache=True, parallel=True)
+def _log_likelihood_ranges_skipping(
+    ranges: np.ndarray,
+    z_px: np.ndarray,
+    log_table: np.ndarray,
+    inv_px: float,
+    agree_px: float,
+    min_agreeing: float,
+    max_skipped_share: float,
+    out: np.ndarray,
+) -> int:
+    """:func:`_log_likelihood_ranges` over the beams :func:`kept_beams` keeps, a beam agreeing with a particle
+    whose expected range is within ``agree_px`` of the measured one; scaled to every valid beam. Returns how many
+    beams were left out."""
+    n, beams = ranges.shape
+    z_max = log_table.shape[0] - 1
+    expected = np.empty((n, beams), dtype=np.int64)
+    for p in numba.prange(n):
+        for b in range(beams):
+            expected[p, b] = _expected_px(ranges[p, b], inv_px, z_max)
+    valid = z_px != DROPPED_BEAM
+    agreeing = np.zeros(beams, dtype=np.int64)
+    for p in range(n):
+        for b in range(beams):
+            if valid[b] and abs(z_px[b] - expected[p, b]) <= agree_px:
+                agreeing[b] += 1
+    keep, scale = kept_beams(agreeing, valid, min_agreeing, max_skipped_share)
+    for p in numba.prange(n):
+        total = 0.0
+        for b in range(beams):
+            if keep[b]:
+                total += log_table[z_px[b], expected[p, b]]
+        out[p] = total * scale
+    return np.count_nonzero(valid) - np.count_nonzero(keep)
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     """The sensor models' settings and how a scan is read: the lab's names and defaults, one source for each.
@@ -259,6 +328,25 @@ class SensorConfig:
         choices=INVALID_RANGE_POLICIES,
     )
     range_min: float = setting(0.0, "lidar ranges below this are invalid", "m", minimum=0.0)
+    beam_skip_distance: float = setting(
+        0.0,
+        "while the pose is tracked, a beam that agrees with fewer than beam_skip_threshold of the particles (an "
+        "obstacle or a wall the map does not have) is left out of the weighting, as nav2 amcl's do_beamskip does; "
+        "a beam agrees with a particle when its range is within this of the expected range (beam model) or its end "
+        "within this of an obstacle (likelihood field); 0 is off",
+        "m",
+        minimum=0.0,
+    )
+    beam_skip_threshold: float = setting(
+        0.3, "beam skipping: least share of the particles a beam must agree with to be kept", minimum=0.0, maximum=1.0
+    )
+    beam_skip_error_threshold: float = setting(
+        0.9,
+        "beam skipping: when more than this share of a scan's beams would be left out, the cloud is the one at "
+        "fault, and every beam is kept",
+        minimum=0.0,
+        maximum=1.0,
+    )
     sensor_model: str = setting(
         "beam",
         "sensor model: beam (the lab's 4-part beam model, on ray-cast ranges) or likelihood_field (Probabilistic "
@@ -328,6 +416,8 @@ class LidarModel(abc.ABC):
         The lidar's range, metres.
     beam_angles : ndarray, shape (num_beams_per_particle,)
         The beams' angles relative to the lidar when a scan comes already downsampled, radians.
+    skipped_beams : int
+        How many beams the last :meth:`log_likelihood` left out (0 unless it was asked to skip).
 
     Raises
     ------
@@ -345,13 +435,19 @@ class LidarModel(abc.ABC):
         self.max_range = config.max_range
         half = config.scan_field_of_view / 2
         self.beam_angles = np.linspace(-half, half, config.num_beams_per_particle)
+        self.skipped_beams = 0
 
     @abc.abstractmethod
     def log_likelihood(
-        self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
+        self,
+        particles: np.ndarray,
+        observation: np.ndarray,
+        angles: np.ndarray | None = None,
+        skip_beams: bool = False,
     ) -> np.ndarray:
         """Squashed log-likelihood ``(N,)`` of a scan (``observation`` ``(B,)`` m at ``angles`` ``(B,)`` rad) at
-        each particle ``(N, 3)``; finite."""
+        each particle ``(N, 3)``; finite. ``skip_beams`` applies ``beam_skip_distance`` (the filter asks for it
+        while it tracks the pose), and :attr:`skipped_beams` then says how many beams were left out."""
 
     def evaluate(self, particles: np.ndarray, observation: np.ndarray) -> np.ndarray:
         """The lab's sensor model interface: the squashed product of beam likelihoods at each particle.
@@ -539,7 +635,11 @@ class SensorModel(LidarModel):
         )
 
     def log_likelihood(
-        self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
+        self,
+        particles: np.ndarray,
+        observation: np.ndarray,
+        angles: np.ndarray | None = None,
+        skip_beams: bool = False,
     ) -> np.ndarray:
         """Squashed log-likelihood of a scan at each particle.
 
@@ -551,6 +651,10 @@ class SensorModel(LidarModel):
             Measured ranges, metres.
         angles : ndarray, shape (B,), optional
             Beam angles relative to the lidar, radians; :attr:`beam_angles` when omitted.
+        skip_beams : bool, optional
+            With ``beam_skip_distance`` above 0, leave out the beams that too few particles agree with
+            (``beam_skip_threshold``, ``beam_skip_error_threshold``) and scale the sum up to all the valid beams,
+            so that it compares with a score of every beam. :attr:`skipped_beams` says how many were left out.
 
         Returns
         -------
@@ -561,6 +665,21 @@ class SensorModel(LidarModel):
         z_px = self.measured_pixels(observation)
         inv_px = 1.0 / self.map_pixel_m
         method = self.range_method
+        config = self.config
+        if skip_beams and config.beam_skip_distance > 0:
+            out = np.empty(particles.shape[0])
+            self.skipped_beams = _log_likelihood_ranges_skipping(
+                method.ranges(self.lidar_poses(particles), angles),
+                z_px,
+                self._log_table,
+                inv_px,
+                config.beam_skip_distance / self.pixel_m,
+                config.beam_skip_threshold * particles.shape[0],
+                config.beam_skip_error_threshold,
+                out,
+            )
+            return out * self.squash_exponent
+        self.skipped_beams = 0
         if isinstance(method, LookupRangeMethod):
             grid = self.grid
             grid_poses = self.lidar_grid_poses(particles)

@@ -72,8 +72,14 @@ class PlainSensorModel(SensorModel):
         super().__init__(grid, **{**settings, "range_method": "ray_marching"})
 
     def log_likelihood(
-        self, particles: np.ndarray, observation: np.ndarray, angles: np.ndarray | None = None
+        self,
+        particles: np.ndarray,
+        observation: np.ndarray,
+        angles: np.ndarray | None = None,
+        skip_beams: bool = False,
     ) -> np.ndarray:
+        if skip_beams and self.config.beam_skip_distance > 0:
+            raise ValueError("beam_skip_distance: the plain model scores every beam; expected 0")
         angles = self.beam_angles if angles is None else np.asarray(angles, dtype=float)
         grid_poses = np.ascontiguousarray(self.grid.poses_to_grid(self.lidar_poses(particles)))
         out = np.empty(grid_poses.shape[0])

@@ -42,7 +42,7 @@ def test_defaults_are_the_lab_numbers_except_the_measured_ones():
     assert config.motion == MotionConfig() and config.sensor == SensorConfig()
     # The filter's defaults: the lab's, except the measured ones and the robustness the lab did not have.
     defaults = FilterConfig()
-    assert defaults.sensor == dataclasses.replace(SensorConfig(), sigma_hit=2.0, table_width=0)
+    assert defaults.sensor == dataclasses.replace(SensorConfig(), sigma_hit=2.0, table_width=0, beam_skip_distance=0.5)
     assert defaults.motion == MotionConfig(motion_noise=(0.2, 0.2, 0.5), motion_noise_floor=(0.004, 0.004, 0.004))
     assert (
         defaults.replace(

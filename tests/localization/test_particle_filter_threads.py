@@ -100,10 +100,10 @@ class RecordingSensorModel(SensorModel):
         self.index = {scan[beams].tobytes(): j for j, scan in enumerate(scans)}
         assert len(self.index) == len(scans)
 
-    def log_likelihood(self, particles, observation, angles=None):
+    def log_likelihood(self, particles, observation, angles=None, skip_beams=False):
         j = self.index[np.asarray(observation, dtype=float).tobytes()]
         with self.recorder.call("update", j):
-            return super().log_likelihood(particles, observation, angles)
+            return super().log_likelihood(particles, observation, angles, skip_beams)
 
 
 def _build_filter(grid, odometry, scans):
