@@ -242,6 +242,8 @@ def turn_guess(older_ranges: np.ndarray, newer_ranges: np.ndarray, angles: np.nd
     """
     angles = np.asarray(angles, dtype=float)
     step = (angles[-1] - angles[0]) / (len(angles) - 1)
+    if not abs(step) > 0.0:
+        return 0.0  # one bearing repeated (or NaN): no profile to shift
     max_shift = min(len(angles) - 1, int(max_turn_rad / abs(step)))
     older = np.asarray(older_ranges, dtype=float)
     newer = np.asarray(newer_ranges, dtype=float)

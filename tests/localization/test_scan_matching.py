@@ -126,6 +126,7 @@ def test_the_turn_guess_is_no_turn_when_the_scans_share_too_few_returns():
     newer = ranges_in(ROOM, compose(np.array([0.5, -1.0, 0.3]), np.array([0.0, 0.0, 0.3])))
     newer[MIN_MATCHES - 1 :] = np.nan
     assert turn_guess(older, newer, ANGLES, 0.6) == 0.0
+    assert turn_guess(older, older, np.zeros_like(ANGLES), 0.6) == 0.0  # every beam at one bearing
 
 
 def test_two_scans_of_different_places_give_no_answer():
