@@ -153,8 +153,9 @@ def bench_filter(
         for n in counts:
             rng = np.random.default_rng(seed)
             # n particles, always: KLD sampling would take a spread cloud to max_particles, and recovery would
-            # inject guesses into a cloud that no scan fits.
-            fixed: dict[str, Any] = {"kld_sampling": False, "recovery": "off"}
+            # inject guesses into a cloud that no scan fits. Beam skipping off, so that every method is timed on
+            # its own fused scoring (skipping scores cast ranges, the same path for all).
+            fixed: dict[str, Any] = {"kld_sampling": False, "recovery": "off", "beam_skip_distance": 0.0}
             if name == "plain":
                 pf = ParticleFilter(grid, n, rng=rng, sensor_model=PlainSensorModel(grid), **fixed)
             else:
