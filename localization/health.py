@@ -65,8 +65,22 @@ class HealthConfig:
         above=0.0,
         maximum=1.0,
     )
+    lost_after_scans: int = setting(
+        2,
+        "the smoothed health must be below lost_below times the baseline on this many scans in a row to flag the "
+        "pose: one scan is no evidence (with a scan every second or more, as in the CARMEN logs, the smoothing "
+        "weighs each scan almost alone)",
+        minimum=1,
+    )
+    found_after_scans: int = setting(
+        8,
+        "a lost pose is also found again when the health of this many scans in a row is above found_above times "
+        "the baseline: the smoothed health climbs back from the lost level only with its time constant (0: only "
+        "the smoothed health finds it)",
+        minimum=0,
+    )
     lost_at_once_below: float = setting(
-        0.0,
+        0.5,
         "one scan whose health falls below this times the baseline flags the pose lost at once, the smoothed health "
         "starting again from it (0: only the smoothed health flags)",
         minimum=0.0,
@@ -175,6 +189,7 @@ class LostDetector:
         self.smoothed = math.nan
         self.baseline = math.nan
         self.lost = False
+        self._scans_below = self._scans_above = 0
         self._last_stamp_s: float | None = None
 
     def update(self, stamp_s: float, health: float) -> bool:
@@ -194,13 +209,25 @@ class LostDetector:
         else:
             dt = max(stamp_s - previous, 0.0)
             self.smoothed += _weight(dt, config.health_time_constant) * (health - self.smoothed)
-        if health < config.lost_at_once_below * self.baseline:
+        at_once = health < config.lost_at_once_below * self.baseline
+        if at_once:
             self.smoothed = min(self.smoothed, health)  # a sudden fall is not averaged away
         if self.lost:
-            self.lost = not self.smoothed > config.found_above * self.baseline
+            above = health > config.found_above * self.baseline
+            self._scans_above = self._scans_above + 1 if above else 0
+            run_found = 0 < config.found_after_scans <= self._scans_above
+            self.lost = not (self.smoothed > config.found_above * self.baseline or run_found)
+            if not self.lost:
+                self.smoothed = max(self.smoothed, health)  # found on the run: start again from its level
         else:
             self.baseline += _weight(dt, config.health_baseline_time_constant) * (self.smoothed - self.baseline)
-            self.lost = self.smoothed < config.lost_below * self.baseline
+            below = self.smoothed < config.lost_below * self.baseline
+            self._scans_below = self._scans_below + 1 if below else 0
+            self.lost = below and (at_once or self._scans_below >= config.lost_after_scans)
+        if self.lost:
+            self._scans_below = 0
+        else:
+            self._scans_above = 0
         return self.lost
 
     def flag_lost(self) -> None:

@@ -59,7 +59,9 @@ def test_a_wrong_pose_has_a_low_health():
 
 
 def test_the_detector_flags_a_fall_below_lost_below_times_its_baseline_and_clears_above_found_above():
-    config = HealthConfig(health_time_constant=0.0, health_baseline_time_constant=1e9, lost_below=0.8, found_above=0.9)
+    config = HealthConfig(
+        health_time_constant=0.0, health_baseline_time_constant=1e9, lost_below=0.8, found_above=0.9, lost_after_scans=1
+    )
     detector = LostDetector(config)
     # The baseline is the first health, 0.9 (a real robot's level): lost below 0.72, found above 0.81.
     healths = [0.9, 0.75, 0.7, 0.8, 0.85, math.nan, 0.71]
@@ -75,8 +77,31 @@ def test_the_detector_flags_a_fall_below_lost_below_times_its_baseline_and_clear
     assert detector.baseline == pytest.approx(0.9)
 
 
+def test_one_scan_below_is_no_evidence_at_the_default_two_in_a_row():
+    config = HealthConfig(health_time_constant=0.0, health_baseline_time_constant=1e9)
+    assert config.lost_after_scans == 2
+    detector = LostDetector(config)
+    # The baseline is 0.9: lost below 0.72. One scan below, then one above, resets the count.
+    healths = [0.9, 0.7, 0.75, 0.7, math.nan, 0.6, 0.6]
+    assert [detector.update(float(t), h) for t, h in enumerate(healths)] == [
+        False,
+        False,
+        False,
+        False,
+        False,  # a scan without returns neither counts nor resets
+        True,
+        True,
+    ]
+
+
 def test_the_detector_smooths_with_its_time_constants_in_seconds():
-    config = HealthConfig(health_time_constant=1.0, health_baseline_time_constant=10.0, lost_below=0.5)
+    config = HealthConfig(
+        health_time_constant=1.0,
+        health_baseline_time_constant=10.0,
+        lost_below=0.5,
+        lost_after_scans=1,
+        lost_at_once_below=0.0,
+    )
     detector = LostDetector(config)
     detector.update(0.0, 1.0)
     # One second later a health of 0 moves the smoothed value by 1 - exp(-1), to exp(-1) = 0.368, and the baseline
@@ -92,7 +117,9 @@ def test_the_detector_smooths_with_its_time_constants_in_seconds():
 
 
 def test_a_sudden_fall_flags_at_once_and_the_smoothed_health_climbs_back_from_it():
-    config = HealthConfig(health_time_constant=1.0, health_baseline_time_constant=1e9, lost_at_once_below=0.5)
+    config = HealthConfig(
+        health_time_constant=1.0, health_baseline_time_constant=1e9, lost_at_once_below=0.5, found_after_scans=0
+    )
     detector = LostDetector(config)
     detector.update(0.0, 1.0)
     # 0.6 is above half the baseline: only averaged in, 1 - 0.4 (1 - exp(-0.025)) = 0.990, not lost.
@@ -105,7 +132,7 @@ def test_a_sudden_fall_flags_at_once_and_the_smoothed_health_climbs_back_from_it
     flags = [detector.update(0.05 + 0.025 * k, 1.0) for k in range(1, 121)]
     assert flags.index(False) + 1 == math.ceil(math.log(0.7 / 0.1) / 0.025)  # the 78th scan after
     # Off (the value 0), the same fall is averaged: 0.3 after 0.990 gives 0.973, not lost.
-    off = LostDetector(HealthConfig(health_time_constant=1.0, health_baseline_time_constant=1e9))
+    off = LostDetector(HealthConfig(health_time_constant=1.0, health_baseline_time_constant=1e9, lost_at_once_below=0))
     off.update(0.0, 1.0)
     assert not off.update(0.025, 0.3)
 
@@ -128,11 +155,28 @@ def test_the_smoothed_health_stays_within_the_scores_seen(scores):
 
 
 def test_only_a_pose_far_off_starts_a_search():
-    detector = LostDetector(HealthConfig(health_time_constant=0.0))
+    detector = LostDetector(HealthConfig(health_time_constant=0.0, lost_after_scans=1))
     detector.update(0.0, 0.95)  # the baseline: 0.95; lost below 0.76, searching below 0.38 at recovery_below 0.4
     assert detector.update(1.0, 0.6) and not detector_says_searching(detector, 0.4)  # a false alarm's level
     assert detector.update(2.0, 0.2) and detector_says_searching(detector, 0.4)  # a kidnapping's
     assert not detector_says_searching(LostDetector(HealthConfig()), 0.4)  # no health yet
+
+
+def test_a_run_of_good_scans_finds_the_pose_before_the_smoothed_health_has_climbed_back():
+    config = HealthConfig(health_time_constant=1.0, health_baseline_time_constant=1e9, found_after_scans=8)
+    detector = LostDetector(config)
+    detector.update(0.0, 1.0)  # the baseline: 1.0; found above 0.9
+    detector.flag_lost()  # the smoothed health: 0.8, which takes ln(2) / 0.025 = 28 scans of 1.0 to pass 0.9
+    # A scan of 0.95 (above 0.9) starts the run, one of 0.85 breaks it; then eight in a row find the pose at the
+    # eighth, and the smoothed health starts again from that scan's level.
+    verdicts = [detector.update(0.025 * k, h) for k, h in enumerate([0.95, 0.85] + [0.95] * 8, start=1)]
+    assert verdicts == [True] * 9 + [False]
+    assert detector.smoothed == pytest.approx(0.95)
+    # Off, the same scans leave it lost: the smoothed health is still below 0.9.
+    off = LostDetector(HealthConfig(health_time_constant=1.0, health_baseline_time_constant=1e9, found_after_scans=0))
+    off.update(0.0, 1.0)
+    off.flag_lost()
+    assert all(off.update(0.025 * k, h) for k, h in enumerate([0.95, 0.85] + [0.95] * 8, start=1))
 
 
 def test_a_pose_flagged_lost_on_other_evidence_is_found_once_the_health_climbs_back():
