@@ -16,9 +16,12 @@ pass through the walls the estimate is next to.
 
 :class:`LostDetector` smooths the score over ``health_time_constant`` seconds and compares it with the filter's
 own baseline: a much slower average (``health_baseline_time_constant``) of the smoothed health while the pose is
-not flagged. The pose is flagged lost when the smoothed health falls below ``lost_below`` times the baseline,
-until it rises above ``found_above`` times the baseline again (hysteresis, so that one cluttered scan neither
-raises nor clears the flag). A baseline rather than a fixed level, because the health of a well-tracked pose is
+not flagged. The pose is flagged lost when the smoothed health is below ``lost_below`` times the baseline on
+``lost_after_scans`` scans in a row, or at once on one scan below ``lost_at_once_below`` times it; it is found
+again when the smoothed health rises above ``found_above`` times the baseline, or after ``found_after_scans``
+scans in a row above it (hysteresis, and evidence counted in scans: a log with a scan every second or more weighs
+each scan almost alone in the smoothing, and a smoothed health climbing back from the lost level would keep the
+flag up long after a relocalisation). A baseline rather than a fixed level, because the health of a well-tracked pose is
 near 1 in simulation and 0.9 on a real robot's map with its clutter and mapping errors: what says "lost" is a fall
 from what this map and this lidar give, as augmented MCL compares its fast and slow averages.
 """
@@ -165,7 +168,8 @@ class ScanHealth:
 
 
 class LostDetector:
-    """The health score smoothed in time, with hysteresis between ``lost_below`` and ``found_above``.
+    """The health score smoothed in time, with hysteresis between ``lost_below`` and ``found_above``, each needing a
+    run of scans (``lost_after_scans``, ``found_after_scans``; see the module docstring).
 
     Parameters
     ----------
