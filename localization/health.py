@@ -193,7 +193,7 @@ class LostDetector:
         self.smoothed = math.nan
         self.baseline = math.nan
         self.lost = False
-        self._scans_below = self._scans_above = 0
+        self._run = 0  # scans in a row that point to the other verdict
         self._last_stamp_s: float | None = None
 
     def update(self, stamp_s: float, health: float) -> bool:
@@ -216,28 +216,28 @@ class LostDetector:
         at_once = health < config.lost_at_once_below * self.baseline
         if at_once:
             self.smoothed = min(self.smoothed, health)  # a sudden fall is not averaged away
+        was_lost = self.lost
         if self.lost:
-            above = health > config.found_above * self.baseline
-            self._scans_above = self._scans_above + 1 if above else 0
-            run_found = 0 < config.found_after_scans <= self._scans_above
+            self._run = self._run + 1 if health > config.found_above * self.baseline else 0
+            run_found = 0 < config.found_after_scans <= self._run
             self.lost = not (self.smoothed > config.found_above * self.baseline or run_found)
             if not self.lost:
                 self.smoothed = max(self.smoothed, health)  # found on the run: start again from its level
         else:
             self.baseline += _weight(dt, config.health_baseline_time_constant) * (self.smoothed - self.baseline)
             below = self.smoothed < config.lost_below * self.baseline
-            self._scans_below = self._scans_below + 1 if below else 0
-            self.lost = below and (at_once or self._scans_below >= config.lost_after_scans)
-        if self.lost:
-            self._scans_below = 0
-        else:
-            self._scans_above = 0
+            self._run = self._run + 1 if below else 0
+            self.lost = below and (at_once or self._run >= config.lost_after_scans)
+        if self.lost != was_lost:
+            self._run = 0
         return self.lost
 
     def flag_lost(self) -> None:
         """Flag the pose lost on evidence other than the health (a better pose elsewhere): the smoothed health
         starts again from ``lost_below`` times the baseline at most, so it is found again only once the health
         has risen above ``found_above`` times the baseline."""
+        if not self.lost:
+            self._run = 0  # the run of scans below now counts the scans above
         self.lost = True
         if self.baseline > 0.0:
             self.smoothed = min(self.smoothed, self.config.lost_below * self.baseline)

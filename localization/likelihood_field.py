@@ -38,7 +38,7 @@ import numpy as np
 from scipy import ndimage
 
 from localization.map import OccupancyGrid
-from localization.sensor_model import LidarModel, SensorConfig, kept_beams
+from localization.sensor_model import LidarModel, SensorConfig, skipping_sum
 
 
 @numba.njit(cache=True, parallel=True)
@@ -89,9 +89,9 @@ def _log_likelihood_field_skipping(
     ends: np.ndarray,
     out: np.ndarray,
 ) -> int:
-    """:func:`_log_likelihood_field` over the beams :func:`~localization.sensor_model.kept_beams` keeps, a beam
+    """:func:`_log_likelihood_field` with beam skipping (:func:`~localization.sensor_model.skipping_sum`), a beam
     agreeing with a particle when its end is within ``agree_m`` of an obstacle (``obstacle_distance``, metres per
-    cell); scaled to every beam. Returns how many beams were left out."""
+    cell). Returns how many beams were left out."""
     height, width = log_field.shape
     n = grid_poses.shape[0]
     beams = ends.shape[0]
@@ -110,18 +110,7 @@ def _log_likelihood_field_skipping(
                 agrees[p, b] = obstacle_distance[int(ey), int(ex)] <= agree_m
             else:
                 logs[p, b] = log_off_map
-    agreeing = np.zeros(beams, dtype=np.int64)
-    for p in range(n):
-        for b in range(beams):
-            agreeing[b] += agrees[p, b]
-    keep, scale = kept_beams(agreeing, np.ones(beams, dtype=np.bool_), min_agreeing, max_skipped_share)
-    for p in numba.prange(n):
-        total = 0.0
-        for b in range(beams):
-            if keep[b]:
-                total += logs[p, b]
-        out[p] = total * scale
-    return beams - np.count_nonzero(keep)
+    return skipping_sum(logs, agrees, np.ones(beams, dtype=np.bool_), min_agreeing, max_skipped_share, out)
 
 
 def obstacle_distances(grid: OccupancyGrid, max_distance_m: float) -> np.ndarray:

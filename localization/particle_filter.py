@@ -421,7 +421,7 @@ class ParticleFilter:
             if stamp_s is None:
                 stamp_s = (self._last_scan_s or 0.0) + NOMINAL_SCAN_PERIOD_S
             beam_ranges = ranges[beams]
-            tracking = not (self._detector.lost or self._searching)
+            tracking = not (self.lost or self._searching)
             log_likelihood = self.sensor_model.log_likelihood(
                 self._particles, beam_ranges, beam_angles, skip_beams=tracking
             )

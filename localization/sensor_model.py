@@ -191,37 +191,57 @@ def _log_likelihood_ranges(
         out[p] = total
 
 
-@numba.njit(cache=True)
-def kept_beams(
-    agreeing: np.ndarray, valid: np.ndarray, min_agreeing: float, max_skipped_share: float
-) -> tuple[np.ndarray, float]:
-    """Beam skipping's choice, shared by the sensor models.
+@numba.njit(cache=True, parallel=True)
+def skipping_sum(
+    logs: np.ndarray,
+    agrees: np.ndarray,
+    valid: np.ndarray,
+    min_agreeing: float,
+    max_skipped_share: float,
+    out: np.ndarray,
+) -> int:
+    """Beam skipping, shared by the sensor models: the sum of each particle's beam log-likelihoods over the beams
+    kept, scaled to every valid beam.
 
     Parameters
     ----------
-    agreeing : ndarray of int64, shape (B,)
-        How many particles each beam agrees with.
+    logs : ndarray, shape (N, B)
+        ``log p`` of each beam at each particle (read for valid beams only).
+    agrees : ndarray of bool, shape (N, B)
+        Whether each beam agrees with each particle (False for invalid beams).
     valid : ndarray of bool, shape (B,)
         The beams scored at all.
     min_agreeing : float
         Fewest agreeing particles a beam is kept with.
     max_skipped_share : float
         When more than this share of the valid beams would be left out, every valid beam is kept.
+    out : ndarray, shape (N,)
+        Filled with the sums over the kept beams times (valid beams / kept beams), 0 when no beam is valid.
 
     Returns
     -------
-    keep : ndarray of bool, shape (B,)
-    scale : float
-        Valid beams over kept beams (0 when no beam is valid): the factor that brings the sum over the kept beams
-        to the scale of a sum over every valid beam.
+    int
+        How many valid beams were left out.
     """
+    n, beams = logs.shape
+    agreeing = np.zeros(beams, dtype=np.int64)
+    for p in range(n):
+        for b in range(beams):
+            agreeing[b] += agrees[p, b]
     keep = valid & (agreeing >= min_agreeing)
     n_valid = np.count_nonzero(valid)
     n_kept = np.count_nonzero(keep)
     if n_kept < (1.0 - max_skipped_share) * n_valid:
         keep = valid.copy()
         n_kept = n_valid
-    return keep, (n_valid / n_kept if n_kept else 0.0)
+    scale = n_valid / n_kept if n_kept else 0.0
+    for p in numba.prange(n):
+        total = 0.0
+        for b in range(beams):
+            if keep[b]:
+                total += logs[p, b]
+        out[p] = total * scale
+    return n_valid - n_kept
 
 
 @numba.njit(cache=True, parallel=True)
@@ -235,29 +255,20 @@ def _log_likelihood_ranges_skipping(
     max_skipped_share: float,
     out: np.ndarray,
 ) -> int:
-    """:func:`_log_likelihood_ranges` over the beams :func:`kept_beams` keeps, a beam agreeing with a particle
-    whose expected range is within ``agree_px`` of the measured one; scaled to every valid beam. Returns how many
-    beams were left out."""
+    """:func:`_log_likelihood_ranges` with beam skipping (:func:`skipping_sum`), a beam agreeing with a particle
+    whose expected range is within ``agree_px`` of the measured one. Returns how many beams were left out."""
     n, beams = ranges.shape
     z_max = log_table.shape[0] - 1
-    expected = np.empty((n, beams), dtype=np.int64)
-    for p in numba.prange(n):
-        for b in range(beams):
-            expected[p, b] = _expected_px(ranges[p, b], inv_px, z_max)
     valid = z_px != DROPPED_BEAM
-    agreeing = np.zeros(beams, dtype=np.int64)
-    for p in range(n):
-        for b in range(beams):
-            if valid[b] and abs(z_px[b] - expected[p, b]) <= agree_px:
-                agreeing[b] += 1
-    keep, scale = kept_beams(agreeing, valid, min_agreeing, max_skipped_share)
+    logs = np.zeros((n, beams))
+    agrees = np.zeros((n, beams), dtype=np.bool_)
     for p in numba.prange(n):
-        total = 0.0
         for b in range(beams):
-            if keep[b]:
-                total += log_table[z_px[b], expected[p, b]]
-        out[p] = total * scale
-    return np.count_nonzero(valid) - np.count_nonzero(keep)
+            if valid[b]:
+                d = _expected_px(ranges[p, b], inv_px, z_max)
+                logs[p, b] = log_table[z_px[b], d]
+                agrees[p, b] = abs(z_px[b] - d) <= agree_px
+    return skipping_sum(logs, agrees, valid, min_agreeing, max_skipped_share, out)
 
 
 @dataclass(frozen=True)
