@@ -10,7 +10,7 @@ import sys
 import numba
 import numpy as np
 
-from localization.bench.filter_bench import bench_filter, startup_seconds
+from localization.bench.filter_bench import LAB_PARTICLES, bench_filter, fixed_cost, startup_seconds
 from localization.bench.neighbour import NEIGHBOURS, busy_neighbour
 from localization.bench.raycast_bench import BEAMS, FIELD_OF_VIEW_RAD, MAX_RANGE_M, bench_raycast
 from localization.bench.sensor_bench import bench_sensor
@@ -92,6 +92,12 @@ def print_filter(grid: OccupancyGrid, args: argparse.Namespace) -> None:
     for n in sorted({r["particles"] for r in rows}):
         ratio = by_key[("plain", n)]["spread_ms"] / by_key[("lookup", n)]["spread_ms"]
         print(f"lookup vs the plain way at {n} particles (spread): {ratio:.1f}x faster")
+    for row in fixed_cost(grid, seed=args.seed, lookup_max_memory=args.lookup_max_memory):
+        print(
+            f"fixed cost, lookup, {LAB_PARTICLES} particles tracking, {row['threads']} thread(s): full update "
+            f"{row['update_ms']:.3f} ms, its {row['rays']} rays alone {row['raycast_ms']:.3f} ms: "
+            f"{row['ratio']:.1f}x the ray casting"
+        )
     startup = startup_seconds(args.map, args.synthetic_size, args.lookup_max_memory)
     print(f"startup (second start, map + lookup cache + numba cache + first update): {startup:.2f} s")
 

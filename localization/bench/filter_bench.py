@@ -14,13 +14,14 @@ import resource
 import subprocess
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, cast
 
 import numba
 import numpy as np
 
+from localization.bench.threads import numba_threads
 from localization.map import OccupancyGrid
 from localization.particle_filter import ParticleFilter
 from localization.raycast import DEFAULT_LOOKUP_MAX_MEMORY_MB, RANGE_METHODS, RayMarchingRangeMethod, range_method
@@ -102,6 +103,22 @@ def _scan_at(grid: OccupancyGrid, pose: np.ndarray) -> tuple[np.ndarray, np.ndar
     return range_method(grid, "exact").ranges(pose, angles)[0], angles
 
 
+def _median_seconds(
+    call: Callable[[], object], min_seconds: float, setup: Callable[[], object] = lambda: None
+) -> float:
+    """Median seconds of ``call`` over at least ``min_seconds`` and 5 calls, each after an untimed ``setup``, once
+    a first call (numba's compilation or cache load) is done."""
+    setup()
+    call()
+    timings: list[float] = []
+    while sum(timings) < min_seconds or len(timings) < 5:
+        setup()
+        started = time.perf_counter()
+        call()
+        timings.append(time.perf_counter() - started)
+    return float(np.median(timings))
+
+
 def _time_updates(
     pf: ParticleFilter,
     cloud: np.ndarray,
@@ -111,18 +128,13 @@ def _time_updates(
     min_seconds: float,
 ) -> float:
     """Median seconds of predict + update + estimate, restoring the same particle cloud before each one."""
-    pf.set_particles(cloud)
-    pf.predict(odometry)
-    pf.update(ranges, angles)  # compile or load numba's cache outside the timing
-    timings: list[float] = []
-    while sum(timings) < min_seconds or len(timings) < 5:
-        pf.set_particles(cloud)
-        started = time.perf_counter()
+
+    def update() -> None:
         pf.predict(odometry)
         pf.update(ranges, angles)
         pf.estimate()
-        timings.append(time.perf_counter() - started)
-    return float(np.median(timings))
+
+    return _median_seconds(update, min_seconds, setup=lambda: pf.set_particles(cloud))
 
 
 def bench_filter(
@@ -172,6 +184,60 @@ def bench_filter(
                 row[f"{cloud_name}_per_s"] = 1.0 / median
             row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
             rows.append(row)
+    return rows
+
+
+LAB_PARTICLES = 200
+"""The RSS lab's particle count, at which :func:`fixed_cost` compares the full update with its ray casting."""
+
+
+def fixed_cost(
+    grid: OccupancyGrid,
+    seed: int = 0,
+    threads: Iterable[int] = (1, 2),
+    min_seconds: float = 1.0,
+    lookup_max_memory: float = DEFAULT_LOOKUP_MAX_MEMORY_MB,
+) -> list[dict[str, Any]]:
+    """The full update's cost beside the cost of casting its rays alone, at the lab's size, per thread count.
+
+    The filter is the default one with the lookup range method, :data:`LAB_PARTICLES` particles tracking (0.1 m /
+    0.1 rad around the pose of the scan), every beam scored and the count fixed, as in :func:`bench_filter`. Its
+    rays alone are the same range method's ``ranges`` of the cloud's lidar poses for the scored beams, timed in the
+    same run, right after the updates.
+
+    Returns
+    -------
+    list of dict
+        Per thread count: ``threads``, ``update_ms`` (predict + update + estimate, median), ``rays``,
+        ``raycast_ms`` (casting those rays, median) and ``ratio`` (the first over the second).
+    """
+    centres = grid.free_cell_centres()
+    pose = np.array([*centres[len(centres) // 2], 0.0])
+    ranges, angles = _scan_at(grid, pose)
+    odometry = np.array([0.05, 0.0, 0.01])
+    fixed: dict[str, Any] = {"kld_sampling": False, "recovery": "off", "beam_skip_distance": 0.0}
+    pf = ParticleFilter(
+        grid, LAB_PARTICLES, rng=np.random.default_rng(seed), lookup_max_memory=lookup_max_memory, **fixed
+    )
+    pf.initialize(pose)
+    cloud = pf.particles
+    model = cast(SensorModel, pf.sensor_model)
+    _, beam_angles = pf.beams_for(angles)
+    lidar_poses = model.lidar_poses(cloud)
+    rows: list[dict[str, Any]] = []
+    for k in threads:
+        with numba_threads(k):
+            update_s = _time_updates(pf, cloud, ranges, angles, odometry, min_seconds)
+            raycast_s = _median_seconds(lambda: model.range_method.ranges(lidar_poses, beam_angles), min_seconds)
+        rows.append(
+            {
+                "threads": k,
+                "update_ms": update_s * 1e3,
+                "rays": lidar_poses.shape[0] * beam_angles.size,
+                "raycast_ms": raycast_s * 1e3,
+                "ratio": update_s / raycast_s,
+            }
+        )
     return rows
 
 

@@ -14,6 +14,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from localization.bench.threads import numba_threads
 from localization.cell_table import CellTable
 from localization.lane_table import LaneTable
 from localization.map import OccupancyGrid
@@ -152,18 +153,12 @@ def bench_raycast(
         error_cells = np.abs(method.ranges(poses, angles) - reference) / grid.resolution
         row["p99_error_cells"] = float(np.percentile(error_cells, 99))
         row["max_error_cells"] = float(error_cells.max())
-        default_threads = numba.get_num_threads()
-        # numba.config sets its NUMBA_* attributes at import time, which mypy cannot see.
-        max_threads = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
-        try:
-            for k in threads:
-                numba.set_num_threads(min(k, max_threads))
+        for k in threads:
+            with numba_threads(k):
                 row[f"mrays_per_s_{k}t"] = _rays_per_second(method, poses, angles) / 1e6
                 if isinstance(method, LookupRangeMethod):
                     gather = gather_rays_per_second(method, poses, angles)
                     row[f"gather_mrays_per_s_{k}t"] = math.nan if gather is None else gather / 1e6
-        finally:
-            numba.set_num_threads(default_threads)
         rows.append(row)
     return rows
 

@@ -16,6 +16,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from localization.bench.threads import numba_threads
 from localization.map import OccupancyGrid
 from localization.raycast import DEFAULT_LOOKUP_MAX_MEMORY_MB, range_method
 from localization.sensor_model import SENSOR_MODEL_NAMES, SensorConfig
@@ -72,27 +73,22 @@ def bench_sensor(
     """
     default_threads = numba.get_num_threads()
     threads = (1, default_threads) if threads is None else tuple(threads)
-    # numba.config sets its NUMBA_* attributes at import time, which mypy cannot see.
-    max_threads = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
     config = SensorConfig(num_beams_per_particle=BEAMS, lookup_max_memory=lookup_max_memory)
     counts = tuple(particle_counts)
     poses = {n: grid.sample_free_poses(n, rng) for n in counts}
     angles = np.linspace(-config.scan_field_of_view / 2, config.scan_field_of_view / 2, BEAMS)
     observation = range_method(grid, "exact", max_range=config.max_range).ranges(grid.sample_free_poses(1, rng), angles)
     rows: list[dict[str, Any]] = []
-    try:
-        for name in SENSOR_MODEL_NAMES:
-            started = time.perf_counter()
-            model = sensor_model_from_config(grid, dataclasses.replace(config, sensor_model=name))
-            build_s = time.perf_counter() - started
-            for n in counts:
-                row: dict[str, Any] = {"model": name, "particles": n, "beams": BEAMS, "build_s": build_s}
-                for k in threads:
-                    numba.set_num_threads(min(k, max_threads))
+    for name in SENSOR_MODEL_NAMES:
+        started = time.perf_counter()
+        model = sensor_model_from_config(grid, dataclasses.replace(config, sensor_model=name))
+        build_s = time.perf_counter() - started
+        for n in counts:
+            row: dict[str, Any] = {"model": name, "particles": n, "beams": BEAMS, "build_s": build_s}
+            for k in threads:
+                with numba_threads(k):
                     seconds = _seconds_per_call(model, poses[n], observation[0], angles, min_seconds)
-                    row[f"ms_{k}t"] = seconds * 1e3
-                    row[f"ns_per_beam_{k}t"] = seconds * 1e9 / (n * BEAMS)
-                rows.append(row)
-    finally:
-        numba.set_num_threads(default_threads)
+                row[f"ms_{k}t"] = seconds * 1e3
+                row[f"ns_per_beam_{k}t"] = seconds * 1e9 / (n * BEAMS)
+            rows.append(row)
     return rows
