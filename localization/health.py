@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from localization.map import OccupancyGrid
-from localization.raycast import ExactRangeMethod
+from localization.raycast import ExactRangeMethod, cast_exact
 from localization.sensor_model import SensorConfig
 from localization.settings import check_settings, setting
 
@@ -100,18 +100,33 @@ class HealthConfig:
 
 
 @numba.njit(cache=True)
-def _agreement(measured: np.ndarray, expected: np.ndarray, range_min: float, max_range: float, tol: float) -> tuple:
+def _agreement(
+    blocked: np.ndarray,
+    grid_pose: np.ndarray,
+    angles: np.ndarray,
+    measured: np.ndarray,
+    max_cells: float,
+    metres_per_cell: float,
+    scale: float,
+    range_min: float,
+    max_range: float,
+    tol: float,
+) -> tuple:
     """``(agreeing, through)``: of the beams with a return (finite, in ``[range_min, max_range)``), how many are
-    within ``tol`` of the expected range, and how many are more than ``tol`` beyond it."""
+    within ``tol`` of the range expected from ``grid_pose`` (:func:`~localization.raycast.cast_exact`, times
+    ``metres_per_cell`` and ``scale``), and how many are more than ``tol`` beyond it. Only beams with a return are
+    cast."""
     agreeing = 0
     through = 0
     for b in range(measured.shape[0]):
         z = measured[b]
         if not (math.isfinite(z) and range_min <= z < max_range):
             continue
-        if abs(z - expected[b]) <= tol:
+        cells = cast_exact(blocked, grid_pose[0], grid_pose[1], grid_pose[2] + angles[b], max_cells)
+        expected = cells * metres_per_cell * scale
+        if abs(z - expected) <= tol:
             agreeing += 1
-        elif z > expected[b]:
+        elif z > expected:
             through += 1
     return agreeing, through
 
@@ -160,9 +175,18 @@ class ScanHealth:
             return math.nan  # no pose to check the scan against
         theta = float(pose[2])
         lidar = np.array([pose[0] + self._offset * math.cos(theta), pose[1] + self._offset * math.sin(theta), theta])
-        expected = self._rays.ranges(lidar, angles)[0] * self._scale
+        rays = self._rays
         agreeing, through = _agreement(
-            np.asarray(ranges, dtype=float), expected, self._range_min, self._max_range, self._tolerance
+            rays.blocked,
+            rays.grid.poses_to_grid(lidar)[0],
+            np.asarray(angles, dtype=float),
+            np.asarray(ranges, dtype=float),
+            rays.max_cells,
+            rays.grid.resolution,
+            self._scale,
+            self._range_min,
+            self._max_range,
+            self._tolerance,
         )
         return agreeing / (agreeing + through) if agreeing + through else math.nan
 

@@ -188,3 +188,24 @@ def test_a_pose_flagged_lost_on_other_evidence_is_found_once_the_health_climbs_b
     # 4th (0.2 exp(-0.6) = 0.110, 0.2 exp(-0.8) = 0.090).
     verdicts = [detector.update(0.1 * k, 1.0) for k in range(1, 5)]
     assert verdicts == [True, True, True, False]
+
+
+def test_health_counts_the_beams_as_the_exact_range_method_predicts_them():
+    # The fused kernel against the same count done from the exact method's ranges, with the mount and a map scale.
+    from localization.raycast import range_method
+
+    grid = box_room(4.0, resolution=0.1)
+    sensor = SensorConfig(lidar_offset_x=0.3, lidar_scale_to_map_scale=1.5, max_range=9.0, range_min=0.2)
+    health = ScanHealth(grid, sensor, tolerance_m=0.1)
+    exact = range_method(grid, "exact", max_range=sensor.max_range / sensor.lidar_scale_to_map_scale)
+    rng = np.random.default_rng(3)
+    angles = np.linspace(-2.35, 2.35, 60)
+    for pose in grid.sample_free_poses(20, rng):
+        lidar = pose + np.array([0.3 * math.cos(pose[2]), 0.3 * math.sin(pose[2]), 0.0])
+        expected = exact.ranges(lidar, angles)[0] * sensor.lidar_scale_to_map_scale
+        measured = expected + rng.normal(0.0, 0.15, angles.size)
+        measured[::7] = math.nan
+        returns = np.isfinite(measured) & (measured >= 0.2) & (measured < 9.0)
+        agreeing = np.count_nonzero(returns & (np.abs(measured - expected) <= 0.1))
+        through = np.count_nonzero(returns & (measured > expected + 0.1))
+        assert health(pose, measured, angles) == agreeing / (agreeing + through)
