@@ -24,6 +24,16 @@ each scan almost alone in the smoothing, and a smoothed health climbing back fro
 flag up long after a relocalisation). A baseline rather than a fixed level, because the health of a well-tracked pose is
 near 1 in simulation and 0.9 on a real robot's map with its clutter and mapping errors: what says "lost" is a fall
 from what this map and this lidar give, as augmented MCL compares its fast and slow averages.
+
+A look-alike place (a room's mirror image after a kidnap) keeps the health a little low, 0.7-1.0 of the baseline,
+where the tracked pose gives 0.97-1.0, and the smoothed health stays above ``lost_below``. So the detector also
+keeps a cumulative sum (Page's CUSUM) of each scan's shortfall, ``1 - health / baseline - lost_evidence_drift``,
+floored at 0, each scan's counted for the distance the estimate moved since the previous one (at most
+``lost_evidence_max_step``), and flags the pose lost once the sum passes ``lost_evidence``. Counted over the
+distance rather than the scans, a car standing against a wall after a crash, whose one view fits poorly, adds no
+evidence, while one driving through a look-alike place does (:attr:`LostDetector.lost_on_evidence`; the filter then
+searches the whole map at once). Off by default (``lost_evidence = 0``): a crash lowers the health as a look-alike
+place does, and the estimate's jitter against the wall counts as travel (the README's "Choosing the defaults").
 """
 
 from __future__ import annotations
@@ -88,6 +98,29 @@ class HealthConfig:
         "starting again from it (0: only the smoothed health flags)",
         minimum=0.0,
         maximum=1.0,
+    )
+
+    lost_evidence: float = setting(
+        0.0,
+        "the pose is also flagged lost, and searched for over the whole map, when the health's shortfall below the "
+        "baseline beyond lost_evidence_drift, counted over the distance the estimate travels, adds up to this: a "
+        "look-alike place keeps the health a little low wherever the car drives (0: off, the default; 0.1 finds a "
+        "room's mirror image within 1.5 s, but made false jumps after crashes on drives no default was chosen on)",
+        "m",
+        minimum=0.0,
+    )
+    lost_evidence_drift: float = setting(
+        0.1,
+        "the shortfall of a scan's health below the baseline, as a share of it, that adds no evidence",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    lost_evidence_max_step: float = setting(
+        0.1,
+        "a scan's shortfall counts for the distance the estimate moved since the previous scan, up to this: a car "
+        "against a wall adds no evidence, and a scan a second after the last is one view, not ten",
+        "m",
+        above=0.0,
     )
 
     def __post_init__(self) -> None:
@@ -206,6 +239,8 @@ class LostDetector:
     baseline : float
         The slow average of ``smoothed`` while not lost, NaN before the first scan with returns.
     lost : bool
+    lost_on_evidence : bool
+        Whether the pose was flagged lost by the sum of the shortfall, until it is found again.
     """
 
     def __init__(self, config: HealthConfig) -> None:
@@ -218,10 +253,13 @@ class LostDetector:
         self.baseline = math.nan
         self.lost = False
         self._run = 0  # scans in a row that point to the other verdict
+        self._evidence = 0.0  # the shortfall's cumulative sum over the distance travelled, while not lost, m
+        self.lost_on_evidence = False
         self._last_stamp_s: float | None = None
 
-    def update(self, stamp_s: float, health: float) -> bool:
-        """Take one scan's health at ``stamp_s`` (s) and return whether the pose is lost.
+    def update(self, stamp_s: float, health: float, travelled_m: float = 0.0) -> bool:
+        """Take one scan's health at ``stamp_s`` (s), with the distance the estimate moved since the previous scan
+        (``travelled_m``, m), and return whether the pose is lost.
 
         A NaN health (a scan without returns) leaves the averages and the verdict as they were. An average with
         time constant ``tau`` weighs a scan ``dt`` after the previous one by ``1 - exp(-dt / tau)``, so the
@@ -251,9 +289,18 @@ class LostDetector:
             self.baseline += _weight(dt, config.health_baseline_time_constant) * (self.smoothed - self.baseline)
             below = self.smoothed < config.lost_below * self.baseline
             self._run = self._run + 1 if below else 0
-            self.lost = below and (at_once or self._run >= config.lost_after_scans)
+            # No evidence against a baseline of 0: a map and lidar that never agreed give nothing to fall from.
+            shortfall = 1.0 - health / self.baseline - config.lost_evidence_drift if self.baseline > 0.0 else 0.0
+            step = min(travelled_m, config.lost_evidence_max_step)
+            self._evidence = max(0.0, self._evidence + shortfall * step)
+            self.lost_on_evidence = 0.0 < config.lost_evidence < self._evidence
+            if self.lost_on_evidence:  # found again only once the health has risen above found_above
+                self.smoothed = min(self.smoothed, config.lost_below * self.baseline)
+            self.lost = (below and (at_once or self._run >= config.lost_after_scans)) or self.lost_on_evidence
         if self.lost != was_lost:
             self._run = 0
+            self._evidence = 0.0
+            self.lost_on_evidence = self.lost_on_evidence and self.lost
         return self.lost
 
     def flag_lost(self) -> None:

@@ -223,6 +223,7 @@ class ParticleFilter:
         self._searching = False
         self._searching_elsewhere = False
         self._rivals = RivalPoses()
+        self._last_estimate: np.ndarray | None = None  # at the previous scan: the distance travelled between scans
         # Weights for the estimate when they differ from _weights (after an injection).
         self._belief: np.ndarray | None = None
         n = self._initial_count(config.num_particles)
@@ -337,6 +338,7 @@ class ParticleFilter:
         self._last_scan_s = self._lost_since_s = None
         self._searching = self._searching_elsewhere = False
         self._rivals.clear()
+        self._last_estimate = None
 
     def predict(self, odometry: Any, every: int = 1) -> None:
         """Move the particles by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
@@ -465,7 +467,13 @@ class ParticleFilter:
         health = self._scan_health(estimate, ranges, angles)
         if not math.isnan(health):  # a scan without returns confirms nothing and denies nothing: hold the last
             self.health = health
-        lost = self._detector.update(stamp_s, health)
+        previous, self._last_estimate = self._last_estimate, estimate
+        travelled = 0.0 if previous is None else math.hypot(*(estimate[:2] - previous[:2]))
+        lost = self._detector.update(stamp_s, health, travelled)
+        if lost and self._detector.lost_on_evidence:
+            # A health a little short wherever the car drives: a look-alike place, which a search near it cannot
+            # leave.
+            self._searching = self._searching_elsewhere = True
         if lost:
             self._rivals.clear()
         elif self._watch_sees_better_pose(log_likelihood, estimate, ranges, angles):

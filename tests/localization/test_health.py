@@ -209,3 +209,48 @@ def test_health_counts_the_beams_as_the_exact_range_method_predicts_them():
         agreeing = np.count_nonzero(returns & (np.abs(measured - expected) <= 0.1))
         through = np.count_nonzero(returns & (measured > expected + 0.1))
         assert health(pose, measured, angles) == agreeing / (agreeing + through)
+
+
+def _evidence_detector(**settings):
+    # Health 1.0 first (the baseline, which a 1e9 s time constant holds at 1 to within 1e-10), lost_below low
+    # enough that the smoothed health never flags here, and no flag at once.
+    chosen = {
+        "lost_evidence": 0.25,
+        "lost_evidence_drift": 0.1,
+        "lost_evidence_max_step": 0.1,
+        "health_baseline_time_constant": 1e9,
+        "lost_below": 0.5,
+        "found_above": 0.9,
+        "lost_at_once_below": 0.0,
+    }
+    detector = LostDetector(HealthConfig(**{**chosen, **settings}))
+    detector.update(0.0, 1.0, 0.0)
+    return detector
+
+
+def test_the_health_shortfall_counted_over_the_distance_travelled_flags_the_pose_once_it_adds_up():
+    # Health 0.6: a shortfall of 0.4, less the 0.1 drift, times 0.1 m a scan: 0.03 a scan, past 0.25 on the 9th.
+    # Meanwhile the smoothed health is 0.6 + 0.4 exp(-9 x 0.025 / 0.5) = 0.855, far above lost_below.
+    detector = _evidence_detector()
+    flags = [detector.update(0.025 * k, 0.6, 0.1) for k in range(1, 10)]
+    assert flags == [False] * 8 + [True]
+    assert detector.lost_on_evidence
+    assert detector.smoothed == pytest.approx(0.5)  # found again only above found_above, as after flag_lost
+    # A scan a whole metre on counts for lost_evidence_max_step (0.1 m) only: the same 9th scan.
+    far = _evidence_detector()
+    assert [far.update(0.025 * k, 0.6, 1.0) for k in range(1, 10)] == [False] * 8 + [True]
+    # Found again: the flag's reason is cleared, and the sum starts from 0.
+    for k in range(10, 18):
+        detector.update(0.025 * k, 1.0, 0.1)
+    assert not detector.lost and not detector.lost_on_evidence
+    assert [detector.update(0.025 * k, 0.6, 0.1) for k in range(18, 27)] == [False] * 8 + [True]
+
+
+def test_no_evidence_adds_up_standing_still_within_the_drift_or_when_switched_off():
+    standing = _evidence_detector()
+    assert not any(standing.update(0.025 * k, 0.6, 0.0) for k in range(1, 400))  # a car against a wall
+    within_drift = _evidence_detector()
+    assert not any(within_drift.update(0.025 * k, 0.92, 0.1) for k in range(1, 400))  # 0.08 short, drift 0.1
+    off = _evidence_detector(lost_evidence=0.0)
+    assert not any(off.update(0.025 * k, 0.6, 0.1) for k in range(1, 400))
+    assert not off.lost_on_evidence

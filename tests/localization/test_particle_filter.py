@@ -394,6 +394,23 @@ def test_the_watch_finds_a_car_carried_to_the_mirror_image_of_its_estimate(mirro
     assert _first_back(errors) < 130 and errors[-20:].max() < 0.1
 
 
+@pytest.mark.parametrize("seed", [1, 3, 5])
+def test_a_health_a_little_short_while_driving_sends_the_search_over_the_whole_map(mirror, seed):
+    grid, sensor_model = mirror
+    before = trajectory([6.0, 1.8, 0.0], 1.0, np.full(80, 2.0))  # circling 0.5 m about (6.0, 2.3), 2.5 cm a scan
+    x, y, theta = before[-1]
+    after = trajectory([8.0 - x, 5.0 - y, theta + np.pi], 1.0, np.full(400, 2.0))  # the same, in the mirror image
+
+    def errors_after_the_kidnap(**evidence):
+        return kidnapped_run(grid, sensor_model, "health", seed, 200, before, after, **evidence)
+
+    # The mirror image's health is 0.93 of the baseline: the smoothed health never flags it, nor does a sum with
+    # the default drift of 0.1 in this small room, so the settings here ask for less.
+    assert errors_after_the_kidnap(lost_evidence=0.0)[-20:].min() > 3.0
+    errors = errors_after_the_kidnap(lost_evidence=0.02, lost_evidence_drift=0.03)
+    assert _first_back(errors) < 40 and errors[-20:].max() < 0.1
+
+
 def test_predict_every_other_particle_moves_half_the_cloud_and_leaves_the_rest():
     pf = ParticleFilter(box_room(6.0), 7, deterministic=True, range_method="exact", kld_sampling=False)
     pf.initialize(np.array([0.0, 0.0, 0.5]), std=np.array([0.3, 0.3, 0.2]))
