@@ -19,6 +19,11 @@ deviation apart (``S_odometry * D``), and the particles are moved on by the diff
 and the two fused by their information, ``(H_scan + H'_odometry)^-1 (H_scan m_scan + H'_odometry m_odometry)``: to
 the scans' motion in the directions the scans fix, and to the odometry's in the others. Otherwise nothing changes,
 so that while the two agree the filter is exactly the odometry-driven one.
+
+A lidar pressed against a wall (a car pinned after a crash) has most of its returns nearer than the matching uses,
+and no guess matches. Its wheels may spin all the same, so then half the cloud is moved back to standing still
+and the next scan weighs the two halves, as for a contradicted odometry; with no returns at all (a dropout) the
+odometry carries the cloud.
 """
 
 from __future__ import annotations
@@ -92,6 +97,23 @@ class _Keyframe:
     stamp_s: float
     ranges: np.ndarray  # the matched beams' ranges, map metres, NaN without a return
     angles: np.ndarray  # their bearings, radians
+
+
+def lidar_against_obstacle(ranges: np.ndarray, nearest_m: float) -> bool:
+    """Whether most of a scan's returns are nearer than ``nearest_m``: the lidar against a wall or an obstacle, which
+    leaves too few returns beyond it to match. A dropout (no returns) is not.
+
+    Parameters
+    ----------
+    ranges : ndarray, shape (M,)
+        The scan's ranges, lidar metres; NaN and infinite ones are no returns.
+    nearest_m : float
+        The nearest range the matching uses, lidar metres.
+    """
+    returns = np.asarray(ranges, dtype=float)
+    returns = returns[np.isfinite(returns)]
+    near = np.count_nonzero(returns < nearest_m)
+    return near > returns.size - near
 
 
 def _lidar_to_base_jacobian_inverse(offset_m: float, turn_rad: float) -> np.ndarray:
@@ -171,7 +193,9 @@ class ScanMotion:
         -------
         ndarray, shape (3,) or None
             ``[dx, dy, dtheta]`` (m, m, rad) when the scan was matched against the keyframe and contradicts the
-            odometry since it; None otherwise (no keyframe yet, too soon, no match, or agreement).
+            odometry since it, or, with no match while the lidar is against something
+            (:func:`lidar_against_obstacle`) and the particles moved, the step back to standing still; None
+            otherwise (no keyframe yet, too soon, no match, or agreement).
         """
         config = self.config
         keyframe = self._keyframe
@@ -180,14 +204,10 @@ class ScanMotion:
             return None
         stride = max(1, len(ranges) // config.scan_matching_beams)
         sensor = self._sensor
+        nearest_m = max(sensor.range_min, config.scan_matching_min_range)
         scan = _Keyframe(
             stamp_s,
-            scan_points(
-                ranges[::stride],
-                max(sensor.range_min, config.scan_matching_min_range),
-                sensor.max_range,
-                sensor.lidar_scale_to_map_scale,
-            ),
+            scan_points(ranges[::stride], nearest_m, sensor.max_range, sensor.lidar_scale_to_map_scale),
             np.asarray(angles[::stride], dtype=float),
         )
         odometry, applied = _as_pose(self._odometry), _as_pose(self._applied)
@@ -204,6 +224,9 @@ class ScanMotion:
             guesses.append(np.array([0.0, 0.0, turn]))
         match = best_match(keyframe.ranges, scan.ranges, scan.angles, guesses)
         if not match.converged:
+            if any(applied) and lidar_against_obstacle(ranges, nearest_m):
+                # The scans cannot tell the motion, and wheels against a wall may spin: half the cloud stands still.
+                return inverse(applied)
             return None
         fused = self._fused_motion(odometry, match.motion, match.information)
         return None if fused is None else compose(inverse(applied), fused)

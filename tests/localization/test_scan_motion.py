@@ -177,3 +177,36 @@ def test_after_a_reset_the_next_scan_starts_a_keyframe_instead_of_being_matched(
         motion.add_odometry(np.array([0.03, 0.0, 0.0]))
     motion.reset()  # the particles were placed anew (an initial pose): the odometry since says nothing of them
     assert motion.correction(0.1, segment_scan(ROOM, START, ANGLES), ANGLES) is None
+
+
+def _against_the_wall(far_share, near_m=0.2):
+    """A scan of 1081 beams: ``far_share`` of them at 3 m, a quarter no return, the rest ``near_m`` away."""
+    ranges = np.full(ANGLES.size, near_m)
+    ranges[: ANGLES.size // 4] = np.nan
+    ranges[-round(far_share * ANGLES.size) :] = 3.0
+    return ranges
+
+
+@pytest.mark.parametrize(
+    ("scan", "odometry_step", "stands_still"),
+    [
+        (_against_the_wall(0.01), [0.03, 0.0, 0.01], True),  # pinned: 10 far returns match nothing
+        (np.full(ANGLES.size, np.nan), [0.03, 0.0, 0.01], False),  # a dropout: the odometry carries the car
+        (np.where(_against_the_wall(0.01) == 3.0, 3.0, np.nan), [0.03, 0.0, 0.01], False),  # few, all far
+        (_against_the_wall(0.01), [0.0, 0.0, 0.0], False),  # the wheels stand: nothing to undo
+    ],
+)
+def test_a_lidar_against_a_wall_that_matches_nothing_moves_half_the_cloud_back_to_standing_still(
+    scan, odometry_step, stands_still
+):
+    motion = scan_motion()
+    assert motion.correction(0.0, scan, ANGLES) is None
+    applied = np.zeros(3)
+    for _ in range(STEPS):
+        motion.add_odometry(np.array(odometry_step))
+        applied = compose(applied, np.array(odometry_step))
+    correction = motion.correction(0.1, scan, ANGLES)
+    if stands_still:
+        np.testing.assert_allclose(compose(applied, correction), np.zeros(3), atol=1e-12)
+    else:
+        assert correction is None
