@@ -19,9 +19,9 @@ from racesim.car import F1TENTH, RSS
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 
-def _stata_available():
+def _map_available(name):
     try:
-        find_map("stata_basement")
+        find_map(name)
         return True
     except MapNotFoundError:
         return False
@@ -29,8 +29,9 @@ def _stata_available():
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
 def test_every_shipped_scenario_reads_and_round_trips(path):
-    if "stata" in path.stem and not _stata_available():
-        pytest.skip("the Stata basement map is not on the map search path")
+    map_name = tomllib.loads(path.read_text())["map"]
+    if not _map_available(map_name):
+        pytest.skip(f"the map {map_name!r} is not on the map search path (the course maps are in ../shared/maps)")
     scenario = load_scenario(path)
     assert scenario.name == path.stem
     again = scenario_from_table(scenario.table, "resolved", path.parent, path.stem)
