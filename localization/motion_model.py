@@ -358,6 +358,25 @@ class OdometryMotionModel:
             ]
         )
 
+    def sigma(self, odometry: npt.ArrayLike) -> np.ndarray:
+        """Standard deviation of the noise for one odometry step on the body frame's axes: the translation's along
+        the direction of travel, the first rotation's times the noisy distance across it, and the two rotations'
+        together on the heading (to first order in the first rotation).
+
+        Parameters
+        ----------
+        odometry : ndarray, shape (3,)
+            ``[dx, dy, dtheta]``, metres and radians.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            ``[std_trans, std_rot1 hypot(trans, std_trans), hypot(std_rot1, std_rot2)]``: metres, metres, radians.
+        """
+        rot1, trans, rot2 = self.decompose(odometry)
+        std_rot1, std_trans, std_rot2 = self._part_stds(rot1, trans, rot2)
+        return np.array([std_trans, std_rot1 * math.hypot(trans, std_trans), math.hypot(std_rot1, std_rot2)])
+
     def evaluate(self, particles: npt.ArrayLike, odometry: npt.ArrayLike) -> np.ndarray:
         """Move the particles by one odometry step; the contract of :meth:`MotionModel.evaluate`."""
         particles = _check_particles(particles)

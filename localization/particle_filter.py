@@ -76,6 +76,14 @@ def _pose_sums(particles: np.ndarray, weights: np.ndarray, start: int, stop: int
     out[0], out[1], out[2], out[3] = x, y, c, s
 
 
+def _checked_step(step: Any) -> np.ndarray:
+    """``step`` as a float ``(3,)`` array; ValueError unless it is three finite numbers."""
+    step = np.asarray(step, dtype=float)
+    if step.shape != (3,) or not all(map(math.isfinite, step.tolist())):
+        raise ValueError(f"odometry must be three finite numbers [dx, dy, dtheta], got {step!r}")
+    return step
+
+
 @numba.njit(cache=True, parallel=True)
 def _weighted_pose_mean(particles: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Weighted mean position and weighted circular mean heading in ``[-pi, pi)`` of ``(N, 3)`` particles.
@@ -340,7 +348,7 @@ class ParticleFilter:
         self._rivals.clear()
         self._last_estimate = None
 
-    def predict(self, odometry: Any, every: int = 1) -> None:
+    def predict(self, odometry: Any, every: int = 1, others: Any = None) -> None:
         """Move the particles by body-frame odometry ``[dx, dy, dtheta]`` (metres, radians) through the motion model.
 
         Parameters
@@ -349,32 +357,42 @@ class ParticleFilter:
         every : int, optional
             Move only every ``every``-th particle (the first, then each ``every``-th after it); 1 moves them all.
             Half the cloud takes a motion that two sources disagree on, and the next scan weighs the two halves.
+        others : array_like, shape (3,), optional
+            The step the particles that ``every`` leaves out take instead (the other source's), and the rival poses
+            with them; None leaves them where they are. With ``every = 1`` the rivals take ``odometry``.
 
         Raises
         ------
         ValueError
-            If the odometry is not three finite numbers; the particles are left as they were.
+            If a step is not three finite numbers; the particles are left as they were.
         """
-        odometry = np.asarray(odometry, dtype=float)
-        if odometry.shape != (3,) or not all(map(math.isfinite, odometry.tolist())):
-            raise ValueError(f"odometry must be three finite numbers [dx, dy, dtheta], got {odometry!r}")
+        odometry = _checked_step(odometry)
+        others = None if others is None else _checked_step(others)
         with self._lock:
             if every == 1:
-                self._particles = self._moved(self._particles, odometry)
+                self._particles, self.last_stopped = self._moved(self._particles, odometry)
                 if self._rivals.poses.size:
                     self._rivals.poses = self.motion_model.evaluate(self._rivals.poses, odometry)
-            else:
-                particles = self._particles.copy()
-                particles[::every] = self._moved(particles[::every], odometry)
-                self._particles = particles
+                return
+            particles = self._particles.copy()
+            particles[::every], self.last_stopped = self._moved(particles[::every], odometry)
+            if others is not None:
+                rest = np.ones(len(particles), dtype=bool)
+                rest[::every] = False
+                particles[rest], stopped = self._moved(particles[rest], others)
+                self.last_stopped += stopped
+                if self._rivals.poses.size:
+                    self._rivals.poses = self.motion_model.evaluate(self._rivals.poses, others)
+            self._particles = particles
 
-    def _moved(self, particles: np.ndarray, odometry: np.ndarray) -> np.ndarray:
+    def _moved(self, particles: np.ndarray, odometry: np.ndarray) -> tuple[np.ndarray, int]:
+        """The particles moved by one step, and how many of them the walls stopped."""
         moved = self.motion_model.evaluate(particles, odometry)
-        if self.config.walls_stop_particles:
-            c = self.config
-            points = (c.sensor.lidar_offset_x, c.body_front, -c.body_rear)
-            self.last_stopped = stop_at_walls(particles, moved, self.grid, points)
-        return moved
+        if not self.config.walls_stop_particles:
+            return moved, 0
+        c = self.config
+        points = (c.sensor.lidar_offset_x, c.body_front, -c.body_rear)
+        return moved, stop_at_walls(particles, moved, self.grid, points)
 
     def update(self, ranges: Any, angles: Any) -> np.ndarray:
         """Weight the particles by a lidar scan and resample: :meth:`weigh`, then :meth:`estimate`.

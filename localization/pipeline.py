@@ -31,6 +31,7 @@ import numpy as np
 
 from localization.config import FilterConfig
 from localization.map import OccupancyGrid
+from localization.motion_model import motion_model_from_config
 from localization.odometry import DEFAULT_MAX_DT, TwistIntegrator
 from localization.particle_filter import ParticleFilter
 from localization.pose_estimate import PoseEstimate
@@ -159,7 +160,9 @@ class Localizer:
         self._checked_angles: np.ndarray | None = None
         self._beam_geometry: tuple[int, float, float] | None = None  # (count, first, last) of the latest scan
         self._scan_motion = (
-            ScanMotion(self.config.scan_motion, self.config.sensor) if self.config.scan_motion.scan_matching else None
+            ScanMotion(self.config.scan_motion, self.config.sensor, motion_model_from_config(motion).sigma)
+            if self.config.scan_motion.scan_matching
+            else None
         )
         if grid is not None:
             self._filter = ParticleFilter(grid, rng=self.rng, config=self.config)
@@ -313,13 +316,19 @@ class Localizer:
             return step.odometry is not None or step.warning is None
 
     def _predict(self, pf: ParticleFilter, stamp_ns: int | None, odometry: np.ndarray) -> None:
+        scan_motion = self._scan_motion
+        # While lost the whole cloud follows the odometry: carried, the search settled sooner, and on look-alikes.
+        carried = odometry if scan_motion is None or pf.lost else scan_motion.carried(odometry)
         try:
-            pf.predict(odometry)
+            if carried is odometry:
+                pf.predict(odometry)
+            else:  # half the cloud goes on as the scans last saw the car go, half as the odometry says
+                pf.predict(carried, every=2, others=odometry)
         except ValueError as exc:  # a twist so large that its displacement is not finite
             self._warn(stamp_ns, "odometry", f"ignored a motion update: {exc}")
             return
-        if self._scan_motion is not None:
-            self._scan_motion.add_odometry(odometry, 1.0 - pf.last_stopped / pf.num_particles)
+        if scan_motion is not None:
+            scan_motion.add_odometry(odometry, 1.0 - pf.last_stopped / pf.num_particles, carried)
 
     def on_scan(self, stamp_ns: int, ranges: Any, angles: Any) -> PoseEstimate | None:
         """Carry the particles to the scan's stamp, weigh them by the scan and resample.

@@ -20,6 +20,10 @@ and the two fused by their information, ``(H_scan + H'_odometry)^-1 (H_scan m_sc
 the scans' motion in the directions the scans fix, and to the odometry's in the others. Otherwise nothing changes,
 so that while the two agree the filter is exactly the odometry-driven one.
 
+A contradiction is carried on until the next match (:meth:`ScanMotion.carried`): half the cloud goes on as the
+scans last saw the car go, the other half as the odometry says. Wheels that spin against a wall would otherwise
+carry the whole cloud on between two matches, and the scans in between weigh only the odometry's guesses.
+
 A lidar pressed against a wall (a car pinned after a crash) has most of its returns nearer than the matching uses,
 and no guess matches. Its wheels may spin all the same, so then half the cloud is moved back to standing still
 and the next scan weighs the two halves, as for a contradicted odometry; with no returns at all (a dropout) the
@@ -29,6 +33,7 @@ odometry carries the cloud.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,40 +148,89 @@ class ScanMotion:
     config : ScanMotionConfig
     sensor : SensorConfig
         The lidar's range limits, mount (``lidar_offset_x``) and map scale.
+    motion_sigma : callable, optional
+        The motion model's noise spread for one step, ``sigma(odometry (3,)) -> (3,)`` (m, m, rad)
+        (:meth:`MotionModel.sigma <localization.motion_model.MotionModel.sigma>`): a contradiction within it over
+        the interval is one the cloud's spread already covers, and is not carried on. None carries every
+        contradiction.
     """
 
-    def __init__(self, config: ScanMotionConfig, sensor: SensorConfig) -> None:
+    def __init__(
+        self,
+        config: ScanMotionConfig,
+        sensor: SensorConfig,
+        motion_sigma: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
         self.config = config
         self._sensor = sensor
+        self._motion_sigma = motion_sigma
         self._lidar = np.array([sensor.lidar_offset_x, 0.0, 0.0])
         self._lidar_inverse = inverse(self._lidar)
         self._odometry_information = np.diag(1.0 / np.square(config.scan_matching_odometry_std))
         self._keyframe: _Keyframe | None = None
-        # The odometry since the keyframe in its frame, and the motion the particles made of it (walls permitting):
-        # m, m, rad, headings unwrapped.
-        self._odometry = self._applied = (0.0, 0.0, 0.0)
+        # Since the keyframe, in its frame (m, m, rad, headings unwrapped): the odometry, the motion the particles
+        # made (walls permitting), and the motion they would have made of the odometry alone.
+        self._odometry = self._applied = self._uncarried = (0.0, 0.0, 0.0)
+        # Whether the last match contradicted the odometry, and the contradiction carried on to the odometry until
+        # the next match: the interval's odometry motion, the scans' fused motion less it, and the odometry motion's
+        # squared length.
+        self._contradicted = False
+        self._slip: tuple[np.ndarray, np.ndarray, float] | None = None
 
     def reset(self) -> None:
-        """Forget the keyframe and the odometry since it (the particles were placed anew)."""
+        """Forget the keyframe, the odometry since it and the last contradiction (the particles were placed
+        anew)."""
         self._keyframe = None
-        self._odometry = self._applied = (0.0, 0.0, 0.0)
+        self._odometry = self._applied = self._uncarried = (0.0, 0.0, 0.0)
+        self._contradicted = False
+        self._slip = None
 
-    def add_odometry(self, step: np.ndarray, moved_share: float = 1.0) -> None:
+    def carried(self, step: np.ndarray) -> np.ndarray:
+        """The step for half the particles to take for one odometry step: ``step`` itself (the same object), or,
+        while the last match contradicted the odometry, the step with its share of that contradiction added.
+
+        A car pinned against a wall or skidding goes on between two matches as the scans last saw it go. The
+        share is the step's projection on the contradicted interval's odometry motion, between 0 and 1: wheels
+        spinning as before carry the particles as far as the scans saw the car go, and a step the other way is
+        taken as it is. The other half of the cloud follows the odometry, so that the scans weigh the two, as for
+        the correction; the next match measures and corrects what was carried.
+
+        Parameters
+        ----------
+        step : ndarray, shape (3,)
+            ``[dx, dy, dtheta]`` of the odometry, in the body frame before the step, m and rad.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+        """
+        if self._slip is None:
+            return step
+        odometry, gap, length2 = self._slip
+        share = min(max(float(step @ odometry) / length2, 0.0), 1.0)
+        return step + share * gap
+
+    def add_odometry(self, step: np.ndarray, moved_share: float = 1.0, taken: np.ndarray | None = None) -> None:
         """Count one motion update the particles were given.
 
         Parameters
         ----------
         step : ndarray, shape (3,)
-            ``[dx, dy, dtheta]`` in the body frame before the step, m and rad.
+            ``[dx, dy, dtheta]`` of the odometry, in the body frame before the step, m and rad.
         moved_share : float, optional
-            The share of the particles that made the step (walls stop the others): the cloud moved by about
-            ``moved_share * step``, and the correction is counted from there, so that a car pinned against a wall,
+            The share of the particles that made their step (walls stop the others): the cloud moved by about
+            ``moved_share * taken``, and the correction is counted from there, so that a car pinned against a wall,
             whose particles the wall already holds, is not moved back from it.
+        taken : ndarray, shape (3,), optional
+            The step the particles were given, :meth:`carried`; ``step`` when omitted.
         """
         if self._keyframe is None:
             return
         dx, dy, dtheta = float(step[0]), float(step[1]), float(step[2])
         self._odometry = _compose_floats(self._odometry, dx, dy, dtheta)
+        self._uncarried = _compose_floats(self._uncarried, moved_share * dx, moved_share * dy, moved_share * dtheta)
+        if taken is not None:
+            dx, dy, dtheta = float(taken[0]), float(taken[1]), float(taken[2])
         self._applied = _compose_floats(self._applied, moved_share * dx, moved_share * dy, moved_share * dtheta)
 
     def correction(self, stamp_s: float, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray | None:
@@ -193,9 +247,11 @@ class ScanMotion:
         -------
         ndarray, shape (3,) or None
             ``[dx, dy, dtheta]`` (m, m, rad) when the scan was matched against the keyframe and contradicts the
-            odometry since it, or, with no match while the lidar is against something
-            (:func:`lidar_against_obstacle`) and the particles moved, the step back to standing still; None
-            otherwise (no keyframe yet, too soon, no match, or agreement).
+            odometry since it; with no match while the lidar is against something
+            (:func:`lidar_against_obstacle`) and the particles moved, the step back to standing still; after an
+            interval that carried a contradiction, and agrees or does not match, the step to where the odometry
+            alone would have taken the particles. None otherwise (no keyframe yet, too soon, no match, or
+            agreement).
         """
         config = self.config
         keyframe = self._keyframe
@@ -210,13 +266,16 @@ class ScanMotion:
             scan_points(ranges[::stride], nearest_m, sensor.max_range, sensor.lidar_scale_to_map_scale),
             np.asarray(angles[::stride], dtype=float),
         )
-        odometry, applied = _as_pose(self._odometry), _as_pose(self._applied)
+        odometry, applied, uncarried = _as_pose(self._odometry), _as_pose(self._applied), _as_pose(self._uncarried)
+        # What the particles would have made of the odometry alone, from where they are: None if that is where.
+        undo_carry = None if self._slip is None else compose(inverse(applied), uncarried)
         self._keyframe = scan
-        self._odometry = self._applied = (0.0, 0.0, 0.0)
+        self._odometry = self._applied = self._uncarried = (0.0, 0.0, 0.0)
+        contradicted_before, self._contradicted, self._slip = self._contradicted, False, None
         if keyframe is None or not 0.0 <= age_s <= MAX_KEYFRAME_AGE_S:
-            return None  # the first keyframe, or one from before a jump of the clock
+            return undo_carry  # the first keyframe, or one from before a jump of the clock
         if not np.array_equal(keyframe.angles, scan.angles):
-            return None  # a new scan geometry
+            return undo_carry  # a new scan geometry
         lidar_guess = compose(compose(self._lidar_inverse, odometry), self._lidar)
         guesses = [lidar_guess, np.zeros(3)]
         turn = turn_guess(keyframe.ranges, scan.ranges, scan.angles, MAX_TURN_GUESS_RAD)
@@ -227,9 +286,27 @@ class ScanMotion:
             if any(applied) and lidar_against_obstacle(ranges, nearest_m):
                 # The scans cannot tell the motion, and wheels against a wall may spin: half the cloud stands still.
                 return inverse(applied)
-            return None
+            return undo_carry
         fused = self._fused_motion(odometry, match.motion, match.information)
-        return None if fused is None else compose(inverse(applied), fused)
+        if fused is None:
+            return undo_carry
+        self._contradicted = True
+        gap = fused - odometry
+        gap[2] = wrap_angle(float(gap[2]))
+        length2 = float(odometry @ odometry)
+        if contradicted_before and length2 > 0.0 and self._beyond_motion_noise(odometry, gap):
+            self._slip = (odometry, gap, length2)  # a one-off (a bad match, a kidnap) is not carried on
+        return compose(inverse(applied), fused)
+
+    def _beyond_motion_noise(self, odometry: np.ndarray, gap: np.ndarray) -> bool:
+        """Whether ``gap`` (3,) is more than one standard deviation of the motion model's noise over an interval
+        of ``odometry`` (3,) away (Mahalanobis, per dimension independent); always, without a motion model."""
+        if self._motion_sigma is None:
+            return True
+        spread = self._motion_sigma(odometry)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scaled = np.where(gap == 0.0, 0.0, gap / spread)
+        return float(scaled @ scaled) > 1.0
 
     def _fused_motion(
         self, odometry: np.ndarray, lidar_motion: np.ndarray, lidar_information: np.ndarray

@@ -258,3 +258,17 @@ def test_odometry_model_noise_statistics_follow_the_book():
     correlation = np.corrcoef(np.vstack([rot1_hat, trans_hat, rot2_hat]))
     assert np.all(np.abs(correlation[np.triu_indices(3, 1)]) < 4 / np.sqrt(N_SAMPLES))
     assert model.alphas == alphas
+
+
+def test_odometry_model_sigma_by_hand_and_against_its_own_draws():
+    # 0.3 m ahead and 0.1 rad: rot1 0, trans 0.3, rot2 0.1. With the default alphas (0.05, 0.005, 0.05, 0.005):
+    # std_rot1 = sqrt(0.005 * 0.09) = 0.021213, std_trans = sqrt(0.05 * 0.09 + 0.005 * 0.01) = 0.067454,
+    # std_rot2 = sqrt(0.05 * 0.01 + 0.005 * 0.09) = 0.030822; across the travel 0.021213 * hypot(0.3, 0.067454).
+    model = OdometryMotionModel(rng=np.random.default_rng(3))
+    odometry = np.array([0.3, 0.0, 0.1])
+    sigma = model.sigma(odometry)
+    np.testing.assert_allclose(sigma, [0.067454, 0.0065227, np.hypot(0.021213, 0.030822)], rtol=1e-4)
+    # The spread of 200,000 moves from the origin: the standard error of a standard deviation is 0.16 % of it, and
+    # the first order in the rotation costs less than 0.1 % at 0.02 rad.
+    moved = model.evaluate(np.zeros((200_000, 3)), odometry)
+    np.testing.assert_allclose(np.std(moved, axis=0), sigma, rtol=0.02)

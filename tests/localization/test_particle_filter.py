@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -419,3 +420,19 @@ def test_predict_every_other_particle_moves_half_the_cloud_and_leaves_the_rest()
     after = pf.particles
     np.testing.assert_allclose(after[::2], compose(before[::2], np.array([0.2, 0.0, 0.1])), atol=1e-12)
     np.testing.assert_array_equal(after[1::2], before[1::2])
+
+
+def test_predict_every_other_particle_can_move_the_rest_by_a_step_of_their_own():
+    # In a 6 m box room the wall starts at x = 3 m: with every particle heading east from x = 2.8 m, the half given
+    # 0.2 m is stopped, and the half given 0.05 m is not.
+    pf = ParticleFilter(box_room(6.0), 7, deterministic=True, range_method="exact", kld_sampling=False)
+    pf.initialize(np.array([2.8, 0.0, 0.0]), std=np.array([0.0, 0.5, 0.0]))
+    before = pf.particles
+    pf.predict([0.2, 0.0, 0.0], every=2, others=[0.05, 0.0, 0.0])
+    after = pf.particles
+    np.testing.assert_array_equal(after[::2], before[::2])
+    np.testing.assert_allclose(after[1::2], before[1::2] + np.array([0.05, 0.0, 0.0]), atol=1e-12)
+    assert pf.last_stopped == 4
+    with pytest.raises(ValueError, match="three finite numbers"):
+        pf.predict([0.2, 0.0, 0.0], every=2, others=[math.nan, 0.0, 0.0])
+    np.testing.assert_array_equal(pf.particles, after)

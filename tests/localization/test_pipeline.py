@@ -328,8 +328,8 @@ def test_asking_for_more_beams_than_the_scan_has_warns_once_and_scores_each_beam
     )
 
 
-@pytest.mark.parametrize(("scan_matching", "expected_x_m"), [(True, 0.0), (False, 2.0)])
-def test_scan_matching_holds_a_car_whose_wheels_spin_where_it_stands(room, scan_matching, expected_x_m):
+@pytest.mark.parametrize(("scan_matching", "expected_x_m", "within_m"), [(True, 0.0, 0.04), (False, 2.0, 0.11)])
+def test_scan_matching_holds_a_car_whose_wheels_spin_where_it_stands(room, scan_matching, expected_x_m, within_m):
     # The wheels report 1 m/s for 2 s; every scan is taken from the origin. The particles all move exactly with the
     # odometry (deterministic), so only the scan matching can tell them the car did not move.
     localizer = still_localizer(room, scan_matching=scan_matching, recovery="off")
@@ -338,6 +338,7 @@ def test_scan_matching_holds_a_car_whose_wheels_spin_where_it_stands(room, scan_
         localizer.on_odometry(step * 20 * MS, 1.0, 0.0, 0.0)
         if step % 2 == 1:
             estimate = localizer.on_scan(step * 20 * MS + 5 * MS, scan, ANGLES)
-    # With it, the estimate is pulled back every 0.1 s keyframe: at most about one period of odometry ahead.
-    assert estimate.mean[0] == pytest.approx(expected_x_m, abs=0.11)
+    # With it, the estimate is pulled back at every 0.1 s keyframe and held between them by the contradiction
+    # carried on to the odometry (without the carry it ran 0.066 m ahead, most of a period's 0.1 m of odometry).
+    assert estimate.mean[0] == pytest.approx(expected_x_m, abs=within_m)
     assert localizer.warnings == []

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from localization.geometry import compose
+from localization.motion_model import MotionModel
 from localization.scan_motion import MAX_KEYFRAME_AGE_S, ScanMotion, ScanMotionConfig
 from localization.sensor_model import SensorConfig
 
@@ -67,6 +68,64 @@ def test_particles_a_wall_held_are_not_moved_back_from_it():
     # Pinned: the odometry says 0.3 m ahead, the walls stopped every particle, the scans see no motion.
     correction = correction_for(scan_motion(), ROOM, START, [0.03, 0.0, 0.0], [0.0, 0.0, 0.0], moved_share=0.0)
     np.testing.assert_allclose(correction, [0.0, 0.0, 0.0], atol=FUSED_M)
+
+
+PIN_STEP = np.array([0.03, 0.0, 0.0])
+"""Wheels spinning on the spot: 0.3 m of odometry an interval, and no motion."""
+
+
+def _pinned(motion, intervals, last_true_motion=(0.0, 0.0, 0.0)):
+    """A keyframe at ``START``, then ``intervals`` intervals of :data:`PIN_STEP` odometry, each step as
+    :meth:`ScanMotion.carried` gives it, the car standing still but for the last interval, which ends at
+    ``START (+) last_true_motion``: the last interval's steps and its correction."""
+    motion.correction(0.0, segment_scan(ROOM, START, ANGLES), ANGLES)
+    for interval in range(1, intervals + 1):
+        taken = [motion.carried(PIN_STEP) for _ in range(STEPS)]
+        for carried in taken:
+            motion.add_odometry(PIN_STEP, 1.0, carried)
+        end = compose(START, np.asarray(last_true_motion if interval == intervals else np.zeros(3), dtype=float))
+        correction = motion.correction(0.1 * interval, segment_scan(ROOM, end, ANGLES), ANGLES)
+    return taken, correction
+
+
+def test_a_contradiction_seen_twice_in_a_row_is_carried_on_to_the_odometry_until_the_next_match():
+    motion = scan_motion()
+    _pinned(motion, 1)
+    assert motion.carried(PIN_STEP) is PIN_STEP  # once is not carried: a bad match, a kidnap
+    motion = scan_motion()
+    _pinned(motion, 2)
+    # The interval's odometry went 0.3 m, the scans' fused motion about none: a step of the same kind is taken as
+    # the scans saw the car move, its share of the interval's 0.3 m (clamped to the whole) of the difference.
+    np.testing.assert_allclose(motion.carried(PIN_STEP), np.zeros(3), atol=FUSED_M / STEPS)
+    np.testing.assert_allclose(motion.carried(np.array([0.6, 0.0, 0.0])), [0.3, 0.0, 0.0], atol=FUSED_M)
+    # A step the other way (reversing out) is taken as it is, and none is carried after a reset.
+    np.testing.assert_array_equal(motion.carried(np.array([-0.03, 0.0, 0.0])), [-0.03, 0.0, 0.0])
+    motion.reset()
+    assert motion.carried(PIN_STEP) is PIN_STEP
+
+
+@pytest.mark.parametrize(("noise", "carried"), [(0.2, True), (2.0, False)])
+def test_a_contradiction_the_motion_noise_covers_is_not_carried(noise, carried):
+    # 0.3 m of odometry, none seen: with 0.2 m/m of noise (and the 4 mm floor) that is 0.3 / 0.064 = 4.7 standard
+    # deviations, beyond the cloud's spread; with 2 m/m it is 0.3 / 0.604 = 0.5, within it.
+    sigma = MotionModel(noise=(noise, noise, noise), noise_floor=(0.004, 0.004, 0.004)).sigma
+    motion = ScanMotion(ScanMotionConfig(), SensorConfig(max_range=10.0), sigma)
+    _pinned(motion, 2)
+    assert (motion.carried(PIN_STEP) is not PIN_STEP) == carried
+
+
+def test_still_pinned_at_the_next_match_nothing_is_left_to_undo():
+    taken, correction = _pinned(scan_motion(), 3)
+    np.testing.assert_allclose(np.sum(taken, axis=0), np.zeros(3), atol=FUSED_M)
+    np.testing.assert_allclose(correction, np.zeros(3), atol=FUSED_M)
+
+
+def test_wheels_that_grip_again_have_the_carry_undone_at_the_next_match():
+    # The third interval the car drives the odometry's 0.3 m: the scans agree with the odometry, and half the cloud
+    # is moved on by what the carry held back.
+    taken, correction = _pinned(scan_motion(), 3, last_true_motion=(0.3, 0.0, 0.0))
+    np.testing.assert_allclose(np.sum(taken, axis=0), np.zeros(3), atol=FUSED_M)
+    np.testing.assert_allclose(compose(np.sum(taken, axis=0), correction), [0.3, 0.0, 0.0], atol=FUSED_M)
 
 
 def test_wheels_spinning_and_steering_against_a_ribbed_wall_are_undone():
