@@ -396,6 +396,12 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
                 f"{source}: disturbances[{i}].at_s: a {item.kind} at {item.start} s starts after the run ends "
                 f"(duration_s = {duration})"
             )
+    scan_period_s = 1.0 / sim.lidar.rate_hz
+    if duration < scan_period_s:
+        raise ScenarioError(
+            f"{source}: duration_s: expected at least one lidar scan period ({scan_period_s:g} s at "
+            f"{sim.lidar.rate_hz:g} Hz), got {duration:g}: the run would have no scan to measure"
+        )
     _check_beams(source, filter_config, sim.lidar)
     known = _Map(_map_grid(source, "map", map_path), f"the filter's map (map = {map_path})")
     edited = ", with the world.edits" if world.edits else ""

@@ -172,6 +172,28 @@ def test_the_other_drivers_read(tmp_path):
         scenario_from_table({**base, "driver": {"kind": "scripted", "commands": commands[::-1]}})
 
 
+@pytest.mark.parametrize(
+    ("duration_s", "rate_hz", "refused"), [(0.02, 40.0, True), (0.025, 40.0, False), (0.05, 10.0, True)]
+)
+def test_a_run_shorter_than_one_scan_period_is_refused_when_read(duration_s, rate_hz, refused):
+    table = {
+        "map": "basement_loop",
+        "duration_s": duration_s,
+        "start": {"x": 0.0, "y": 0.0},
+        "lidar": {"rate_hz": rate_hz},
+        "driver": {"kind": "wall_follower"},
+    }
+    if not refused:
+        assert scenario_from_table(table, "short.toml").duration == duration_s
+        return
+    period = f"{1.0 / rate_hz:g} s at {rate_hz:g} Hz"
+    with pytest.raises(
+        ScenarioError,
+        match=rf"short.toml: duration_s: expected at least one lidar scan period \({period}\), got {duration_s:g}",
+    ):
+        scenario_from_table(table, "short.toml")
+
+
 def test_a_path_file_replaces_waypoints(tmp_path):
     (tmp_path / "path.csv").write_text("x,y\n0.0,0.0\n# the far end\n20.0,0.0\n")
     table = {
