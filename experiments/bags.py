@@ -46,6 +46,7 @@ from experiments.runner import (
     warning_entry,
 )
 from experiments.scenario import Recording
+from experiments.tables import is_number
 from experiments.timeseries import TIMESERIES_COLUMNS, timeseries_row
 from localization.geometry import (
     compose,
@@ -288,6 +289,10 @@ class ReplayOptions:
     max_odometry_dt: float = DEFAULT_MAX_DT
 
     def __post_init__(self):
+        for name in ("scan_topic", "odom_topic"):
+            topic = getattr(self, name)
+            if not (isinstance(topic, str) and topic):
+                raise ValueError(f"{name}: expected a topic name (a non-empty string), got {topic!r}")
         initial = self.initial
         if isinstance(initial, str):
             if initial not in INITIAL_MODES:
@@ -296,7 +301,7 @@ class ReplayOptions:
             raise ValueError(f"initial: expected a pose of 3 finite numbers x, y, yaw, got {initial!r}")
         if not (len(self.initial_std) == 3 and all(math.isfinite(v) and v >= 0 for v in self.initial_std)):
             raise ValueError(f"initial_std: expected 3 non-negative numbers (m, m, rad), got {self.initial_std!r}")
-        if not (math.isfinite(self.max_odometry_dt) and self.max_odometry_dt > 0):
+        if not (is_number(self.max_odometry_dt) and self.max_odometry_dt > 0):
             raise ValueError(f"max_odometry_dt: expected a positive number of seconds, got {self.max_odometry_dt!r}")
 
 
@@ -333,6 +338,10 @@ def open_bag(bag_dir):
         yield reader
 
 
+class InitialPoseError(ValueError):
+    """An initial pose for a replay that is not in the map's free space."""
+
+
 def replay_bag(bag_dir, grid, config, seed=0, options=None, source=None):
     """Run the particle filter offline on a bag's scans and odometry, through the pipeline the node runs.
 
@@ -362,8 +371,16 @@ def replay_bag(bag_dir, grid, config, seed=0, options=None, source=None):
     BagError
         If the bag cannot be read, or lacks the scan or odometry topic or a required reference topic (the
         message lists the topics it has).
+    InitialPoseError
+        If the initial pose given is not in a free cell of ``grid``, before any message is read.
     """
     options = ReplayOptions() if options is None else options
+    if isinstance(options.initial, tuple) and not grid.is_free(np.asarray(options.initial[:2], dtype=float)):
+        x, y, yaw = options.initial
+        raise InitialPoseError(
+            f"initial: expected a pose in a free cell of the map {grid.name}, got x, y, yaw = {x:g}, {y:g}, {yaw:g}, "
+            "which is in a wall, in unknown space or off the map"
+        )
     bag_dir = Path(bag_dir)
     with open_bag(bag_dir) as reader:
         topics = _topics(reader)

@@ -283,7 +283,7 @@ def command_record(args):
 
 
 def command_replay(args):
-    from experiments.bags import ReplayOptions, ReplaySource, replay_bag
+    from experiments.bags import InitialPoseError, ReplayOptions, ReplaySource, replay_bag
     from experiments.filter_settings_file import read_filter_settings
     from experiments.scenario import load_scenario
     from localization.config import FilterConfig
@@ -326,7 +326,10 @@ def command_replay(args):
         check_output_folder("--out", args.out)
     else:
         check_output_folder("--results", Path(args.results) / source.name)
-    record = replay_bag(args.bag, load_map(map_path), config, seed=args.seed, options=options, source=source)
+    try:
+        record = replay_bag(args.bag, load_map(map_path), config, seed=args.seed, options=options, source=source)
+    except InitialPoseError as exc:
+        raise UsageError(str(exc)) from None
     out = Path(args.out) if args.out else new_run_dir(args.results, source.name, git_state())
     write_run(record, record.metrics(), out)
     if args.figures:
@@ -400,13 +403,14 @@ def _numbers(text, count, option, expected):
 
 
 def command_benchmark(args):
+    from experiments.carmen import CarmenFormatError
     from experiments.real_benchmark import format_table, run_real_benchmark
 
     out = Path(args.out) if args.out else Path(args.results) / "benchmark_real"
     check_output_folder("--out" if args.out else "--results", out)
     try:
         rows = run_real_benchmark(args.folder, out, seed=args.seed, say=lambda line: _say(args, line))
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, CarmenFormatError) as exc:
         raise UsageError(str(exc)) from None
     print(format_table(rows))
     _say(args, f"results in {out}")

@@ -8,9 +8,11 @@
   node's other parameters (frames, TF) and the lab's names this project does not use are listed in a note, since
   the node, not the replay, is where they matter; any other key is an error, as it is for the node.
 
-An integer-valued float where a setting is an integer (the lab's ``scan_theta_discretization: 500.0``) is taken
-as the integer. Every other check is the filter config's own: a bad value is an error naming the file and the
-setting.
+The file is UTF-8 text (a byte order mark is dropped), named ``*.yaml`` or ``*.yml`` in any case for YAML, read
+with YAML 1.2's floats as ROS reads it (:func:`localization.map.load_yaml`: ``5e-2`` is a number). An
+integer-valued float where a setting is an integer (the lab's ``scan_theta_discretization: 500.0``) is taken as the
+integer. Every other check is the filter config's own, and for the node's parameters a replay's
+(:class:`~experiments.bags.ReplayOptions`): a bad value is an error naming the file and the setting.
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ from typing import Any
 
 import yaml
 
-from experiments.tables import ScenarioError, flatten, read_toml
+from experiments.bags import ReplayOptions
+from experiments.tables import ScenarioError, flatten, read_text, read_toml
 from localization.config import FilterConfig
 from localization.node_parameters import LAB_PARAMETERS, NODE_PARAMETERS
+from localization.yaml_file import load_yaml
 
 REPLAY_NODE_KEYS = ("scan_topic", "odom_topic", "max_odometry_dt")
 """Node parameters a replay has too: the topics it reads and the longest odometry gap it integrates."""
@@ -54,11 +58,11 @@ def read_filter_settings(path: str | Path) -> FilterSettingsFile:
     Raises
     ------
     ScenarioError
-        For a missing or unreadable file, a file that holds no settings table, or a setting with a bad value,
-        naming the file and the key.
+        For a missing or unreadable file, a file that holds no settings table, or a setting or node parameter
+        with a bad value, naming the file and the key.
     """
     path = Path(path)
-    if path.suffix in (".yaml", ".yml"):
+    if path.suffix.lower() in (".yaml", ".yml"):
         return _from_params_yaml(path)
     table = read_toml(path)
     section = table.get("filter", table)
@@ -68,10 +72,9 @@ def read_filter_settings(path: str | Path) -> FilterSettingsFile:
 
 
 def _from_params_yaml(path: Path) -> FilterSettingsFile:
+    text = read_text(path, "YAML")
     try:
-        document = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
+        document = load_yaml(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
     sections = (
@@ -97,6 +100,10 @@ def _from_params_yaml(path: Path) -> FilterSettingsFile:
         raise ScenarioError(
             f"{path}: unknown parameter(s) {unknown}: neither filter settings, nor the node's parameters, nor the lab's"
         )
+    try:
+        ReplayOptions(**node)
+    except ValueError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
     notes = [f"{path}: not used by a replay: {unused}"] if unused else []
     return FilterSettingsFile(filter=_checked(path, filter_values), node=node, notes=notes)
 

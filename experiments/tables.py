@@ -35,20 +35,46 @@ class ScenarioWarning(UserWarning):
     """A scenario that loads but probably does not do what its author meant; the message names the file and the key."""
 
 
-def read_toml(path):
-    """Parse a TOML file into a dict, or raise ScenarioError naming the file and the syntax error."""
+def read_text(path, kind):
+    """The text of a UTF-8 file, a byte order mark at its start dropped.
+
+    Parameters
+    ----------
+    path : str or Path
+    kind : str
+        What the file should hold ("TOML", "YAML"), for the messages.
+
+    Raises
+    ------
+    ScenarioError
+        For a missing, unreadable or non-UTF-8 file, or a folder, naming the file (and the first bad byte).
+    """
     path = Path(path)
     try:
-        with path.open("rb") as stream:
-            return tomllib.load(stream)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such file") from None
     except IsADirectoryError:
-        raise ScenarioError(f"{path}: expected a TOML file, but it is a folder") from None
-    except PermissionError:
-        raise ScenarioError(f"{path}: cannot be read (permission denied)") from None
+        raise ScenarioError(f"{path}: expected a {kind} file, but it is a folder") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror})") from None
+    try:
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        body = exc.object  # the bytes after the byte order mark, which exc.start counts in
+        line = body.count(b"\n", 0, exc.start) + 1
+        column = exc.start - body.rfind(b"\n", 0, exc.start)
+        raise ScenarioError(
+            f"{path}: not valid {kind}: not UTF-8 text "
+            f"(byte 0x{body[exc.start]:02x} at line {line}, column {column}: {exc.reason})"
+        ) from None
+
+
+def read_toml(path):
+    """Parse a TOML file (:func:`read_text`) into a dict, or raise ScenarioError naming the file and the problem."""
+    text = read_text(path, "TOML")
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
 

@@ -10,6 +10,8 @@ on the map search path (:mod:`localization.map_search`), and raises :class:`MapF
 :class:`~localization.map_search.MapNotFoundError`, both importable from here. An image of more than
 :data:`MAX_MAP_PIXELS` pixels is refused before it is decoded, unless ``max_pixels`` or the environment variable
 ``RACELAB_MAX_MAP_PIXELS`` allows more.
+
+The YAML is read with YAML 1.2's floats, as ROS reads them (:func:`localization.yaml_file.load_yaml`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from scipy import ndimage
 from localization.geometry import rotation_matrix
 from localization.map_search import DEFAULT_MAP, find_map
 from localization.map_search import MapNotFoundError as MapNotFoundError  # what load_map raises, importable here
+from localization.yaml_file import load_yaml
 
 MAP_MODES = ("trinary", "scale", "raw")
 MAX_ORIGIN_M = 1e8
@@ -380,7 +383,7 @@ def _read_yaml_mapping(path: Path) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise MapFileError(path, "file", "expected a YAML text file (is this the image instead of its YAML?)") from None
     try:
-        meta = yaml.safe_load(text)
+        meta = load_yaml(text)
     except yaml.YAMLError as exc:
         raise MapFileError(path, "file", f"expected YAML ({exc})") from None
     if not isinstance(meta, dict):

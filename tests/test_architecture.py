@@ -18,6 +18,7 @@ ALLOWED_LOCALIZATION_IN_RACESIM = {
     "localization.map",
     "localization.map_search",
     "localization.geometry",
+    "localization.yaml_file",
 }
 
 

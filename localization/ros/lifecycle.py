@@ -22,6 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from localization.ros.parameters import ParameterError
+from localization.yaml_file import load_yaml
 
 
 def params_file_paths(args: Sequence[str]) -> list[str]:
@@ -40,7 +41,7 @@ def params_file_paths(args: Sequence[str]) -> list[str]:
 
 
 def read_params_files(args: Sequence[str] | None) -> dict[str, Any]:
-    """Read every params file named in the ROS arguments of ``args`` as YAML.
+    """Read every params file named in the ROS arguments of ``args`` as YAML (:func:`localization.yaml_file.load_yaml`).
 
     Parameters
     ----------
@@ -60,10 +61,16 @@ def read_params_files(args: Sequence[str] | None) -> dict[str, Any]:
     documents: dict[str, Any] = {}
     for path in params_file_paths(args or ()):
         try:
-            with open(path, encoding="utf-8") as stream:
-                documents[path] = yaml.safe_load(stream)
+            with open(path, "rb") as stream:
+                raw = stream.read()
+            documents[path] = load_yaml(raw.decode("utf-8"))
         except OSError as exc:
             raise ParameterError(f"params file {path}: cannot be read ({exc.strerror})") from None
+        except UnicodeDecodeError as exc:
+            line = raw.count(b"\n", 0, exc.start) + 1
+            raise ParameterError(
+                f"params file {path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line})"
+            ) from None
         except yaml.MarkedYAMLError as exc:
             mark = exc.problem_mark
             where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"

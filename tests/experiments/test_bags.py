@@ -102,6 +102,14 @@ def test_record_and_replay_commands(four_second_scenario, tmp_path, capsys):
     assert "replay needs the map" in capsys.readouterr().err
     assert main(["replay", str(tmp_path / "nothing"), "--map", "basement_loop", "--quiet"]) == EXIT_USAGE
     assert "cannot open as a ROS 2 bag" in capsys.readouterr().err
+    off_map = ["replay", str(bag), "--scenario", str(four_second_scenario), "--initial", "500,500,0", "--quiet"]
+    assert main([*off_map, "--out", str(tmp_path / "off_map")]) == EXIT_USAGE
+    error = capsys.readouterr().err
+    assert "racelab: error: initial: expected a pose in a free cell of the map " in error
+    assert (
+        "basement_loop.yaml, got x, y, yaw = 500, 500, 0, which is in a wall, in unknown space or off the map" in error
+    )
+    assert not (tmp_path / "off_map").exists()
 
 
 @pytest.mark.parametrize(

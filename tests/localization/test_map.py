@@ -14,6 +14,7 @@ from PIL import Image
 
 from localization.map import MapFileError, OccupancyGrid
 from localization.map_search import MapNotFoundError, find_map
+from localization.yaml_file import load_yaml
 
 OCC, FREE, UNK = 0, 254, 205  # gray values: black is occupied, near-white is free, 205 is just unknown
 O, F, U = 100, 0, -1  # the ROS occupancy values that occupancy_values() returns
@@ -482,6 +483,52 @@ def test_bad_yaml_field(tmp_path, fields, field):
     with pytest.raises(MapFileError) as excinfo:
         OccupancyGrid.from_yaml(path)
     assert_map_file_error(excinfo, path, field)
+
+
+# --- YAML numbers as ROS reads them ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [
+        *[("1e-9", 1e-9), ("5e-2", 0.05), ("1E3", 1000.0), ("-2e+1", -20.0), ("1.0e5", 1e5), ("1.e5", 1e5)],
+        *[(".5", 0.5), ("-.5", -0.5), ("1.0", 1.0), (".inf", math.inf)],
+    ],
+)
+def test_yaml_1_2_floats_are_floats(text, value):
+    """Scientific notation without a dot or a signed exponent, and a signed leading dot, are numbers for ROS."""
+    loaded = load_yaml(f"x: {text}")["x"]
+    assert type(loaded) is float and loaded == value
+
+
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [
+        *[("e5", "e5"), ("1e", "1e"), ("1.2.3", "1.2.3"), ("inf", "inf"), ("nan", "nan"), ("infinity", "infinity")],
+        *[("'1e-9'", "1e-9"), ("08", "08"), ("1_0e5", "1_0e5"), ("1e5x", "1e5x"), ("0x1e5", 485), ("12", 12)],
+    ],
+)
+def test_other_scalars_stay_what_yaml_1_1_says(text, value):
+    """Strings that are not numbers, quoted numbers, ints (hex ones with an e too) keep their YAML 1.1 reading."""
+    loaded = load_yaml(f"x: {text}")["x"]
+    assert type(loaded) is type(value) and loaded == value
+
+
+def test_load_yaml_leaves_pyyaml_s_own_safe_loader_alone():
+    assert load_yaml("5e-2") == 0.05
+    assert yaml.safe_load("5e-2") == "5e-2"
+
+
+def test_a_map_with_a_resolution_in_scientific_notation_loads(tmp_path):
+    """``resolution: 5e-2`` and ``origin: [-2e+1, 1E1, 0]`` are what map_server reads: 0.05 m and (-20, 10, 0)."""
+    path = write_map(tmp_path)
+    path.write_text(
+        "image: map.png\nresolution: 5e-2\norigin: [-2e+1, 1E1, 0]\n"
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
+    grid = OccupancyGrid.from_yaml(path)
+    assert grid.resolution == 0.05
+    np.testing.assert_array_equal(grid.origin, [-20.0, 10.0, 0.0])
 
 
 # --- the real Stata basement map --------------------------------------------------------------------------------

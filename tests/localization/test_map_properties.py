@@ -9,6 +9,7 @@ known; an error must name one of them.
 
 from __future__ import annotations
 
+import re
 import tempfile
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from localization.map import MapFileError, OccupancyGrid
+from localization.yaml_file import load_yaml
 
 EXAMPLES = 800
 
@@ -127,3 +129,27 @@ def test_a_map_loads_or_raises_map_file_error_naming_the_file_and_the_field(imag
     if state == "whole":
         assert grid.occupied.shape == (height, width)
     assert not (grid.occupied & ~grid.known).any()
+
+
+# YAML 1.2's core schema (yaml.org/spec/1.2.2, 10.3.2), the reading of ROS's parsers: an int, else a float.
+YAML_1_2_INT = re.compile(r"[-+]?[0-9]+")
+YAML_1_2_FLOAT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
+
+
+def _loaded(text, load):
+    """What ``text`` loads to with ``load``, as a comparable repr, or the type of the error it raises."""
+    try:
+        return repr(load(text))
+    except yaml.YAMLError as error:
+        return type(error)
+
+
+@settings(max_examples=EXAMPLES, deadline=None, database=None)
+@given(st.text(alphabet="0123456789eE+-._xainfINF", max_size=8))
+def test_load_yaml_differs_from_yaml_1_1_only_in_yaml_1_2_floats(text):
+    """A scalar that YAML 1.2 reads as a float is that float; any other reads as PyYAML's safe_load reads it."""
+    if YAML_1_2_FLOAT.fullmatch(text) and not YAML_1_2_INT.fullmatch(text):
+        value = load_yaml(text)
+        assert type(value) is float and value == float(text)
+    else:
+        assert _loaded(text, load_yaml) == _loaded(text, yaml.safe_load)

@@ -210,3 +210,16 @@ def test_a_yaml_syntax_error_is_an_error_naming_the_file_and_the_line(ros_contex
     with pytest.raises(ParameterError) as error:
         start(ros_context, tmp_path, text, name="broken.yaml")
     assert f"params file {tmp_path / 'broken.yaml'}: not valid YAML at line " in str(error.value)
+
+
+def test_a_file_that_is_not_utf8_is_an_error_naming_the_file_and_the_byte(ros_context, tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes((file_with({"num_particles": 300}) + "# réglages\n").encode("latin-1"))
+    with pytest.raises(ParameterError, match=r"latin1\.yaml: not UTF-8 text \(byte 0xe9 on line 4\)"):
+        ParticleFilterNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
+
+
+def test_scientific_notation_without_a_dot_is_a_number_as_in_ros(ros_context, tmp_path):
+    _, node = start(ros_context, tmp_path, file_with({"num_particles": 300, "kld_err": "5e-2"}))
+    assert node.settings.filter.kld.kld_err == 0.05
+    node.destroy_node()
