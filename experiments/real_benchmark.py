@@ -1,9 +1,10 @@
 """The real-data benchmark: import every robot log in a folder, replay the filter on each, one table of the results.
 
 ``racelab benchmark real DIR`` takes each CARMEN log in ``DIR`` (``*.log``, ``*.log.gz``), imports it once into
-``OUT/<log>/dataset/`` (a ROS 2 bag and a map built from the log's corrected poses, :mod:`experiments.carmen`),
-replays the bag with the filter's defaults against the corrected poses, writes the replay's run folder to
-``OUT/<log>/replay/`` and prints one row per log:
+``OUT/<log>/dataset/`` (a ROS 2 bag and a map built from the log's corrected poses, :mod:`experiments.carmen`;
+a log that does not import stops the benchmark with its file and line before any replay), then replays each bag
+with the filter's defaults against the corrected poses, writes the replay's run folder to ``OUT/<log>/replay/``
+and prints one row per log:
 
 log, scans, path length, position RMSE, p95, max, heading RMSE, % of the time lost (error > 0.5 m), wall time of
 the replay and its real-time factor.
@@ -73,19 +74,32 @@ def _fingerprint(log: Path) -> str:
     return digest.hexdigest()
 
 
-def prepare_dataset(log: Path, folder: Path) -> Path:
-    """Import ``log`` into ``folder`` unless it holds an import of the same file already; returns ``folder``."""
+def prepare_dataset(log: Path, folder: Path) -> tuple[str, ...]:
+    """Import ``log`` into ``folder`` unless it holds an import of the same file already.
+
+    Returns
+    -------
+    tuple of str
+        The import's warnings (:attr:`experiments.carmen.ImportSummary.warnings`), kept with the import.
+
+    Raises
+    ------
+    CarmenFormatError
+        For a log that does not import; ``folder`` is left without a dataset then.
+    """
     from experiments.carmen import import_carmen
 
     marker = folder / "imported_from.json"
     fingerprint = _fingerprint(log)
-    if marker.is_file() and json.loads(marker.read_text()).get("sha256") == fingerprint:
-        return folder
+    if marker.is_file():
+        imported = json.loads(marker.read_text())
+        if imported.get("sha256") == fingerprint:
+            return tuple(imported.get("warnings", ()))
     if folder.exists():
         shutil.rmtree(folder)  # an older import, or one that did not finish
-    import_carmen(log, folder)
-    write_atomically(marker, dumps_json({"log": str(log.resolve()), "sha256": fingerprint}))
-    return folder
+    warnings = import_carmen(log, folder).warnings
+    write_atomically(marker, dumps_json({"log": str(log.resolve()), "sha256": fingerprint, "warnings": warnings}))
+    return warnings
 
 
 def lidar_and_odometry(bag: Path, scan_topic: str = "/scan", odom_topic: str = "/odom") -> tuple[float, float]:
@@ -120,6 +134,8 @@ class LogReplay:
     max_odometry_dt : float
         The longest interval one odometry message is integrated over, s: the filter's default, or the log's
         longest odometry gap rounded up to 10 ms when that is longer.
+    import_warnings : tuple of str
+        What the import warned of (stamps that go backwards or mostly repeat, rear-laser lines left out).
     """
 
     name: str
@@ -128,6 +144,7 @@ class LogReplay:
     map_yaml: Path
     lidar_max_range: float
     max_odometry_dt: float
+    import_warnings: tuple[str, ...] = ()
 
     def config(self) -> FilterConfig:
         """The filter's defaults with the lidar's maximum range."""
@@ -149,20 +166,24 @@ class LogReplay:
 
 
 def prepare_log(log: Path, dataset_dir: Path) -> LogReplay:
-    """Import ``log`` into ``dataset_dir`` unless it is there already, and read the robot's lidar and odometry."""
-    dataset = prepare_dataset(Path(log), Path(dataset_dir))
+    """Import ``log`` into ``dataset_dir`` unless it is there already, and read the robot's lidar and odometry.
+
+    Raises
+    ------
+    CarmenFormatError
+        For a log that does not import, naming the file, the line and what was expected.
+    """
+    dataset = Path(dataset_dir)
+    warnings = prepare_dataset(Path(log), dataset)
     bag, map_yaml = dataset / "bag", dataset / "map.yaml"
     range_max, longest_gap = lidar_and_odometry(bag)
     max_dt = max(DEFAULT_MAX_DT, math.ceil(longest_gap * 100) / 100)
-    return LogReplay(log_name(Path(log)), str(log), bag, map_yaml, range_max, max_dt)
+    return LogReplay(log_name(Path(log)), str(log), bag, map_yaml, range_max, max_dt, warnings)
 
 
-def benchmark_log(log: Path, out_dir: Path, seed: int = 0, say=print) -> dict:
-    """Import (once) and replay one log with the filter's defaults; its table row. ``say`` hears what is done."""
-    name = log_name(log)
-    say(f"{name}: importing {log} (once)")
-    replay = prepare_log(log, out_dir / name / "dataset")
-    range_max = replay.lidar_max_range
+def benchmark_log(replay: LogReplay, out_dir: Path, seed: int = 0, say=print) -> dict:
+    """Replay one imported log with the filter's defaults; its table row. ``say`` hears what is done."""
+    name, range_max = replay.name, replay.lidar_max_range
     say(f"{name}: replaying with the filter's defaults, lidar max range {range_max:g} m")
     record = replay.replay(seed)
     metrics = record.metrics()
@@ -186,9 +207,27 @@ def benchmark_log(log: Path, out_dir: Path, seed: int = 0, say=print) -> dict:
 
 
 def run_real_benchmark(folder: str | Path, out_dir: str | Path, seed: int = 0, say=print) -> list[dict]:
-    """Benchmark every log of ``folder`` (see the module docstring); the rows, also written to ``out_dir``."""
+    """Benchmark every log of ``folder`` (see the module docstring); the rows, also written to ``out_dir``.
+
+    Every log is imported before any is replayed, so that a log that does not import stops the benchmark before
+    the replays' work; ``say`` hears what is done and the imports' warnings.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``folder`` holds no log.
+    CarmenFormatError
+        For a log that does not import, naming the file, the line and what was expected.
+    """
     out_dir = Path(out_dir)
-    rows = [benchmark_log(log, out_dir, seed, say) for log in find_logs(folder)]
+    replays = []
+    for log in find_logs(folder):
+        name = log_name(log)
+        say(f"{name}: importing {log} (once)")
+        replays.append(prepare_log(log, out_dir / name / "dataset"))
+        for warning in replays[-1].import_warnings:
+            say(f"warning: {warning}")
+    rows = [benchmark_log(replay, out_dir, seed, say) for replay in replays]
     write_atomically(out_dir / "benchmark.json", dumps_json(rows))
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=list(rows[0]))

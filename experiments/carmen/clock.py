@@ -45,6 +45,9 @@ class MonotonicClock:
         Indices ``k`` whose stamp is earlier than stamp ``k - 1``.
     repeated : int
         How many stamps equal the one before.
+    step_ns : int
+        The typical interval of rule 2, ns: the median positive step between the stamps, or
+        :data:`FALLBACK_STEP_NS` when they never increase.
     max_shift_s : float
         Largest ``|time - stamp|``, seconds.
     max_shift_index : int
@@ -54,6 +57,7 @@ class MonotonicClock:
     times_ns: np.ndarray
     backward: np.ndarray
     repeated: int
+    step_ns: int
     max_shift_s: float
     max_shift_index: int
 
@@ -100,7 +104,7 @@ def monotonic_clock(stamps_s):
     stamps = np.asarray(stamps_s, dtype=np.float64)
     n = stamps.size
     if n == 0:
-        return MonotonicClock(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), 0, 0.0, -1)
+        return MonotonicClock(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), 0, FALLBACK_STEP_NS, 0.0, -1)
     steps = np.diff(stamps)
     typical_ns = round(float(np.median(steps[steps > 0])) * NANOSECONDS) if np.any(steps > 0) else FALLBACK_STEP_NS
     fitted = np.round(_isotonic_fit(stamps) * NANOSECONDS).astype(np.int64)
@@ -116,4 +120,5 @@ def monotonic_clock(stamps_s):
     times = np.maximum.accumulate(times - index) + index
     shift = np.abs(times / NANOSECONDS - stamps)
     where = int(np.argmax(shift))
-    return MonotonicClock(times, np.flatnonzero(steps < 0) + 1, int(np.sum(steps == 0)), float(shift[where]), where)
+    backward = np.flatnonzero(steps < 0) + 1
+    return MonotonicClock(times, backward, int(np.sum(steps == 0)), typical_ns, float(shift[where]), where)

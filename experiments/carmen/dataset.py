@@ -64,6 +64,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from experiments.carmen.clock import NANOSECONDS
 from experiments.carmen.log import FRONT_LASERS, CarmenFormatError, CarmenLog, LaserMessage, Odometry, Param
 from experiments.carmen.mapping import build_map, endpoints_near_occupied, save_map_server, scan_beams
 from experiments.carmen.odometry import rebuild_odometry
@@ -76,9 +77,13 @@ SATURATION_MIN_COUNT = 10
 SATURATION_RATIO = 10.0
 LASER_OFFSET_PARAM = "robot_frontlaser_offset"
 LASER_MAX_PARAM = "robot_front_laser_max"
-NANOSECONDS = 1_000_000_000
 WHERE_SHOWN = 5
 """How many line numbers a warning lists."""
+REPEATED_STAMPS_WARN_FRACTION = 0.5
+"""The share of the clock's stamps that repeat the one before above which an import warns that the log's time axis
+is not trustworthy: more than half of its messages then get a time that the clock made up rather than one of the log
+(:mod:`experiments.carmen.clock`, rule 2). The Intel lab log has 18 % (2,459 of 13,631: its six-digit stamps and its
+bursts), the ACES log none, a log whose stamps are all 0 all but the first."""
 
 
 @dataclass(frozen=True)
@@ -213,7 +218,8 @@ def import_carmen(
     robot = np.array([s.robot_pose for s in scans])
     readings = np.concatenate(ranges)
     clock = odometry.clock
-    warnings = [*_clock_warnings(log_path, odometry), *_rear_laser_notes(log_path, records)]
+    duration_s = float(odometry.stamps_ns[-1] - odometry.stamps_ns[0]) / NANOSECONDS
+    warnings = [*_clock_warnings(log_path, odometry, duration_s), *_rear_laser_notes(log_path, records)]
     cells = grid.occupied.size
     occupied = int(grid.occupied.sum())
     free = int(grid.known.sum()) - occupied
@@ -225,7 +231,7 @@ def import_carmen(
         odometry_lines=odometry.odometry_lines,
         odometry_messages=len(odometry.stamps_ns),
         resets=odometry.resets,
-        duration_s=float(odometry.stamps_ns[-1] - odometry.stamps_ns[0]) / NANOSECONDS,
+        duration_s=duration_s,
         path_length_m=float(np.sum(np.hypot(*np.diff(robot[:, :2], axis=0).T))),
         backward_stamps=int(clock.backward.size),
         repeated_stamps=clock.repeated,
@@ -292,17 +298,30 @@ def _max_range(log_path, scans, params):
     return OLD_LASER_MAX_RANGE_M, "CARMEN's assumption for FLASER lines"
 
 
-def _clock_warnings(log_path, odometry):
+def _clock_warnings(log_path, odometry, duration_s):
+    """Warnings of stamps that go backwards, and of a share of repeated stamps above
+    :data:`REPEATED_STAMPS_WARN_FRACTION` (the bag spanning ``duration_s``)."""
     clock = odometry.clock
-    if clock.backward.size == 0:
-        return []
-    lines = odometry.clock_lines[clock.backward]
-    shown = ", ".join(str(line) for line in lines[:WHERE_SHOWN]) + (", ..." if lines.size > WHERE_SHOWN else "")
-    return [
-        f"{log_path}: {lines.size} stamps go backwards (lines {shown}) and {clock.repeated} repeat the previous one; "
-        f"the messages keep their file order on the closest monotonic clock, which moves a stamp by "
-        f"{clock.max_shift_s:.3f} s at most (line {odometry.clock_lines[clock.max_shift_index]})"
-    ]
+    warnings = []
+    if clock.backward.size:
+        lines = odometry.clock_lines[clock.backward]
+        shown = ", ".join(str(line) for line in lines[:WHERE_SHOWN]) + (", ..." if lines.size > WHERE_SHOWN else "")
+        warnings.append(
+            f"{log_path}: {lines.size} stamps go backwards (lines {shown}) and {clock.repeated} repeat the previous "
+            f"one; the messages keep their file order on the closest monotonic clock, which moves a stamp by "
+            f"{clock.max_shift_s:.3f} s at most (line {odometry.clock_lines[clock.max_shift_index]})"
+        )
+    stamps = clock.times_ns.size
+    if clock.repeated > REPEATED_STAMPS_WARN_FRACTION * stamps:
+        rises = stamps - 1 - clock.repeated - clock.backward.size
+        step = f"{clock.step_ns / NANOSECONDS:g} s after the one before"
+        spacing = f"at most {step} (the stamps' median positive step)" if rises else f"{step} (they never increase)"
+        warnings.append(
+            f"{log_path}: {clock.repeated} of {stamps} stamps ({100 * clock.repeated / stamps:.1f} %) repeat the one "
+            f"before, so the log's time axis is not trustworthy: the clock put each repeat {spacing}; the bag spans "
+            f"{duration_s:.3f} s"
+        )
+    return warnings
 
 
 def _rear_laser_notes(log_path, records):

@@ -37,12 +37,12 @@ and counted in :attr:`CarmenLog.skipped`.
 from __future__ import annotations
 
 import gzip
-import io
 import math
 import re
 import zlib
 from collections import Counter
 from collections.abc import Callable, Iterator
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -247,29 +247,36 @@ class CarmenLog:
         with open(self.path, "rb") as raw:
             compressed = raw.read(2) == GZIP_MAGIC
             raw.seek(0)
-            binary = gzip.GzipFile(fileobj=raw, mode="rb") if compressed else raw
-            with io.TextIOWrapper(binary, encoding="utf-8") as text:
+            with gzip.GzipFile(fileobj=raw, mode="rb") if compressed else nullcontext(raw) as binary:
                 try:
-                    for number, line in enumerate(text, start=1):
+                    # Decoded line by line, so that a byte that is not UTF-8 is reported on its own line.
+                    for number, data in enumerate(binary, start=1):
                         if progress is not None and number % 4096 == 0:
                             progress(raw.tell())
-                        tokens = line.split()
+                        tokens = self._decode(number, data).split()
                         if not tokens or tokens[0].startswith("#"):
                             continue
                         record = self._parse(number, tokens)
                         messages += 1
                         if record is not None:
                             yield record
-                except UnicodeDecodeError:
-                    raise CarmenFormatError(
-                        self.path, number + 1, "expected text (a CARMEN log), found bytes that are not UTF-8 text"
-                    ) from None
                 except (gzip.BadGzipFile, EOFError, zlib.error) as exc:
                     raise CarmenFormatError(self.path, number + 1, f"expected a complete gzip stream ({exc})") from None
         if progress is not None:
             progress(self.size)
         if messages == 0:
             raise CarmenFormatError(self.path, number, "expected CARMEN messages (ODOM, FLASER, ...), found none")
+
+    def _decode(self, number: int, data: bytes) -> str:
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise CarmenFormatError(
+                self.path,
+                number,
+                f"expected text (a CARMEN log), found a byte that is not UTF-8 text: 0x{data[exc.start]:02x} at "
+                f"column {exc.start + 1}",
+            ) from None
 
     def _parse(self, number: int, tokens: list[str]) -> Record | None:
         name = tokens[0]

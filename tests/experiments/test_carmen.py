@@ -17,7 +17,7 @@ from experiments.carmen.log import CarmenLog, LaserMessage, Odometry
 from experiments.carmen.odometry import rebuild_odometry
 from experiments.cli import EXIT_OK, EXIT_USAGE, main
 from experiments.metrics import path_length
-from experiments.real_benchmark import find_logs, run_real_benchmark
+from experiments.real_benchmark import find_logs, prepare_log, run_real_benchmark
 from localization.config import FilterConfig
 from localization.geometry import compose, integrate_twist, relative
 from localization.map import OccupancyGrid
@@ -38,6 +38,12 @@ ROOM = np.array(
     ]
 )
 FLASER_ANGLES = -np.pi / 2 + np.radians(np.arange(180))
+ZERO_STAMPS_WARNING = (
+    "28 of 29 stamps (96.6 %) repeat the one before, so the log's time axis is not trustworthy: the clock put each "
+    "repeat 0.001 s after the one before (they never increase); the bag spans 0.028 s"
+)
+"""The import's warning for ``corrected_log`` of 8 poses stamped 0: 1 + 4 x 7 odometry stamps (each scan shares its
+last one's), 28 repeats spread 1 ms apart."""
 
 
 def room_ranges(pose, angles=FLASER_ANGLES):
@@ -153,6 +159,19 @@ def test_a_bad_file_names_the_line_and_what_was_expected_before_writing(tmp_path
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("compress", [False, True])
+def test_a_byte_that_is_not_utf8_is_reported_on_its_line(tmp_path, compress):
+    good = b"ODOM 0 0 0 0 0 0 1 host 1\n" * 600  # 15 kB: past the first block the file is read in
+    data = good + b"ODOM 0 0 0 0 0 0 2 pipp\xf6 2\n" + good
+    path = tmp_path / "latin1.log"
+    path.write_bytes(gzip.compress(data) if compress else data)
+    with pytest.raises(CarmenFormatError) as error:
+        list(CarmenLog(path).records())
+    assert str(error.value) == (
+        f"{path}:601: expected text (a CARMEN log), found a byte that is not UTF-8 text: 0xf6 at column 24"
+    )
+
+
 def test_a_log_without_a_front_laser_or_with_two_kinds_is_refused(tmp_path):
     odometry = odom((0.0, 0.0, 0.0), 1.0)
     with pytest.raises(CarmenFormatError, match=r"no_laser.log:1: expected front-laser lines"):
@@ -201,6 +220,27 @@ def test_the_clock_pools_a_late_stamp_and_spreads_ties_over_the_next_interval():
     ties = monotonic_clock([0.0, 1.0, 1.0, 1.0, 5.0, 6.0, 7.0])
     np.testing.assert_allclose(ties.times_ns / 1e9, [0.0, 1.0, 2.0, 3.0, 5.0, 6.0, 7.0])
     assert ties.repeated == 2 and ties.backward.size == 0
+
+
+@pytest.mark.parametrize(
+    ("stamps", "warning"),
+    [
+        ([0] * 8, ZERO_STAMPS_WARNING),
+        # The odometry between two scans of equal stamps repeats 4 times: 20 of 33 repeat; the other steps 0.25 s.
+        (
+            [0, 0, 0, 1, 1, 2, 2, 3, 3],
+            "20 of 33 stamps (60.6 %) repeat the one before, so the log's time axis is not trustworthy: the clock put "
+            "each repeat at most 0.25 s after the one before (the stamps' median positive step); the bag spans "
+            "4.000 s",
+        ),
+        ([0, 0, 1, 1, 2, 2, 3, 3, 4], None),  # 16 of 33 (48.5 %): under half, no warning
+    ],
+    ids=["all 0", "60 % repeated", "48 % repeated"],
+)
+def test_mostly_repeated_stamps_warn_that_the_time_axis_is_not_the_logs(tmp_path, stamps, warning):
+    log = write_log(tmp_path / "flat.log", corrected_log(loop_poses(len(stamps)), np.array(stamps, dtype=float)))
+    summary = import_carmen(log, tmp_path / "flat")
+    assert summary.warnings == (() if warning is None else (f"{log}: {warning}",))
 
 
 def test_the_map_of_a_room_has_its_walls_and_free_space(tmp_path):
@@ -309,3 +349,65 @@ def test_the_real_data_benchmark_imports_once_and_tabulates_every_log(tmp_path, 
     assert table[0].split()[:4] == ["log", "scans", "path", "m"] and len(table) == 3
     assert main(["benchmark", "real", str(tmp_path / "out"), "--quiet"]) == EXIT_USAGE
     assert "no robot logs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("bad_lines", "line", "expected"),
+    [
+        (
+            lambda lines: [*lines[:5], "foo bar baz", *lines[5:]],
+            6,
+            "expected a CARMEN message, an upper-case message name (ODOM, FLASER, ...) and its fields, got "
+            "'foo bar baz'",
+        ),
+        (
+            lambda lines: [line for line in lines if line.startswith("ODOM")],
+            37,
+            "expected front-laser lines (FLASER or ROBOTLASER1), found none",
+        ),
+    ],
+    ids=["a garbage line", "ODOM lines only"],
+)
+def test_the_real_data_benchmark_imports_every_log_before_replaying_any(
+    tmp_path, monkeypatch, bad_lines, line, expected
+):
+    def no_replay(*args, **kwargs):
+        raise AssertionError("a log was replayed before every log was imported")
+
+    monkeypatch.setattr("experiments.real_benchmark.replay_bag", no_replay)
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    lines = corrected_log(loop_poses(8), np.zeros(8))
+    good = write_log(logs / "loop.log", lines)
+    bad = write_log(logs / "zz_bad.log", bad_lines(lines))  # after loop.log: imported second
+    said = []
+    with pytest.raises(CarmenFormatError) as error:
+        run_real_benchmark(logs, tmp_path / "out", say=said.append)
+    assert str(error.value) == f"{bad}:{line}: {expected}"
+    assert said == [
+        f"loop: importing {good} (once)",
+        f"warning: {good}: {ZERO_STAMPS_WARNING}",
+        f"zz_bad: importing {bad} (once)",
+    ]
+    assert (tmp_path / "out" / "loop" / "dataset" / "imported_from.json").is_file()  # kept for the next run
+    assert not (tmp_path / "out" / "zz_bad").exists()
+
+
+def test_the_imports_warnings_are_kept_with_a_reused_dataset(tmp_path):
+    log = write_log(tmp_path / "zeros.log", corrected_log(loop_poses(8), np.zeros(8)))
+    first = prepare_log(log, tmp_path / "dataset")
+    marker = tmp_path / "dataset" / "imported_from.json"
+    imported_at = marker.stat().st_mtime_ns
+    again = prepare_log(log, tmp_path / "dataset")
+    assert marker.stat().st_mtime_ns == imported_at  # reused, not imported again
+    assert first.import_warnings == again.import_warnings == (f"{log}: {ZERO_STAMPS_WARNING}",)
+
+
+def test_racelab_benchmark_real_refuses_a_bad_log_with_its_file_and_line_and_no_traceback(tmp_path, capsys):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    lines = corrected_log(loop_poses(8), np.zeros(8))
+    bad = write_log(logs / "bad.log", [*lines[:5], "foo bar baz", *lines[5:]])
+    assert main(["benchmark", "real", str(logs), "--out", str(tmp_path / "out"), "--quiet"]) == EXIT_USAGE
+    error = capsys.readouterr().err
+    assert f"racelab: error: {bad}:6: expected a CARMEN message" in error and "Traceback" not in error
