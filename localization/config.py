@@ -84,7 +84,13 @@ class FilterConfig:
     """Every setting of :class:`~localization.particle_filter.ParticleFilter`; the models' settings default to the
     lab's numbers except those in :data:`FILTER_MODEL_DEFAULTS`."""
 
-    num_particles: int = setting(200, "number of particles", "particles", minimum=1)
+    num_particles: int = setting(
+        200,
+        "number of particles; with kld_sampling (the default) the count to start with, within min_particles and "
+        "max_particles, and KLD sampling sets it at each resampling (set min_particles to keep more)",
+        "particles",
+        minimum=1,
+    )
     initial_position_std: float = setting(0.1, "std of the initial particle cloud around a pose", "m", minimum=0.0)
     initial_heading_std: float = setting(0.1, "std of the initial particle headings around a pose", "rad", minimum=0.0)
     recovery: str = setting(
