@@ -266,9 +266,10 @@ class ScanMotion:
             scan_points(ranges[::stride], nearest_m, sensor.max_range, sensor.lidar_scale_to_map_scale),
             np.asarray(angles[::stride], dtype=float),
         )
+        carried = self._applied != self._uncarried
         odometry, applied, uncarried = _as_pose(self._odometry), _as_pose(self._applied), _as_pose(self._uncarried)
         # What the particles would have made of the odometry alone, from where they are: None if that is where.
-        undo_carry = None if self._slip is None else compose(inverse(applied), uncarried)
+        undo_carry = compose(inverse(applied), uncarried) if carried else None
         self._keyframe = scan
         self._odometry = self._applied = self._uncarried = (0.0, 0.0, 0.0)
         contradicted_before, self._contradicted, self._slip = self._contradicted, False, None
