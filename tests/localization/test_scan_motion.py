@@ -269,3 +269,15 @@ def test_a_lidar_against_a_wall_that_matches_nothing_moves_half_the_cloud_back_t
         np.testing.assert_allclose(compose(applied, correction), np.zeros(3), atol=1e-12)
     else:
         assert correction is None
+
+
+def test_an_interval_that_carried_nothing_has_nothing_to_undo():
+    # A contradiction is being carried, but the particles took the odometry's steps (the pose was flagged lost):
+    # when the next scan agrees with the odometry there is no correction, not a step of zero.
+    motion = scan_motion()
+    _pinned(motion, 2)
+    assert motion.carried(PIN_STEP) is not PIN_STEP
+    for _ in range(STEPS):
+        motion.add_odometry(PIN_STEP, 1.0, PIN_STEP)
+    moved = segment_scan(ROOM, compose(START, np.array([0.3, 0.0, 0.0])), ANGLES)
+    assert motion.correction(0.1 * 3, moved, ANGLES) is None  # the stamps _pinned gives, a period on
