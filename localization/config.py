@@ -133,6 +133,13 @@ class FilterConfig:
         "space beats every particle on the scan by this much squashed log-likelihood per scored beam",
         minimum=0.0,
     )
+    recovery_margin_scans: int = setting(
+        2,
+        "health recovery: the candidates must beat every particle by recovery_margin on this many scans in a row to "
+        "start that search: one scan that happens to fit elsewhere (a map that is wrong where the car is) is no "
+        "evidence",
+        minimum=1,
+    )
     recovery_watch_candidates: int = setting(
         0,
         "health recovery: while the pose is not flagged lost, this many new poses over free space are scored on "

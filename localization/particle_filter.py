@@ -11,11 +11,11 @@ the pose is lost (:class:`~localization.health.LostDetector`). Recovery (``recov
 
 - ``"health"`` (the default): once the pose is lost and either its smoothed health has fallen below
   ``recovery_below`` times the detector's baseline (a pose far off, not one a little off: false alarms sit well
-  above it) or one of ``recovery_candidates`` x N poses drawn over free space fits the scan better than every
-  particle by ``recovery_margin`` per beam, and until the pose is found, ``recovery_rate`` of the particles per
-  second are replaced at resampling: drawn around the estimate (``recovery_local_std``) for the first
-  ``recovery_local_s`` seconds, then over free space, each the pick by likelihood on the scan of
-  ``recovery_candidates`` uniform poses;
+  above it) or, on ``recovery_margin_scans`` scans in a row, one of ``recovery_candidates`` x N poses drawn over
+  free space fits the scan better than every particle by ``recovery_margin`` per beam, and until the pose is found,
+  ``recovery_rate`` of the particles per second are replaced at resampling: drawn around the estimate
+  (``recovery_local_std``) for the first ``recovery_local_s`` seconds, then over free space, each the pick by
+  likelihood on the scan of ``recovery_candidates`` uniform poses;
 - ``"augmented"``: augmented MCL (Probabilistic Robotics table 8.3) on the per-beam scan likelihood: particles are
   drawn over free space when its fast average falls below its slow one;
 - ``"off"``.
@@ -231,6 +231,7 @@ class ParticleFilter:
         self._searching = False
         self._searching_elsewhere = False
         self._rivals = RivalPoses()
+        self._elsewhere_scans = 0  # lost scans in a row on which a candidate beat the particles by recovery_margin
         self._last_estimate: np.ndarray | None = None  # at the previous scan: the distance travelled between scans
         # Weights for the estimate when they differ from _weights (after an injection).
         self._belief: np.ndarray | None = None
@@ -346,6 +347,7 @@ class ParticleFilter:
         self._last_scan_s = self._lost_since_s = None
         self._searching = self._searching_elsewhere = False
         self._rivals.clear()
+        self._elsewhere_scans = 0
         self._last_estimate = None
 
     def predict(self, odometry: Any, every: int = 1, others: Any = None) -> None:
@@ -500,6 +502,7 @@ class ParticleFilter:
         if not lost:
             self._lost_since_s = None
             self._searching = self._searching_elsewhere = False
+            self._elsewhere_scans = 0
         elif self._lost_since_s is None:
             self._lost_since_s = stamp_s
         # Once far off, the search goes on until the pose is found, whatever the guesses do to the health meanwhile.
@@ -508,7 +511,7 @@ class ParticleFilter:
             and self.config.recovery == "health"
             and (
                 detector_says_searching(self._detector, self.config.recovery_below)
-                or self._fits_better_elsewhere(log_likelihood, ranges, angles)
+                or self._fits_better_elsewhere_again(log_likelihood, ranges, angles)
             )
         )
         lost_for_s = 0.0 if self._lost_since_s is None else stamp_s - self._lost_since_s
@@ -609,6 +612,13 @@ class ParticleFilter:
         _, scores = self._scored_candidates(per_particle * self.num_particles, ranges, angles)
         best_particle = np.max(np.nan_to_num(log_likelihood, nan=-np.inf))
         return bool(np.max(scores) - best_particle > self.config.recovery_margin * ranges.size)
+
+    def _fits_better_elsewhere_again(self, log_likelihood: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> bool:
+        """Whether :meth:`_fits_better_elsewhere` has held on ``recovery_margin_scans`` lost scans in a row, this one
+        (``log_likelihood`` ``(N,)`` of the particles on ``ranges`` ``(B,)`` m at ``angles`` ``(B,)`` rad) the last."""
+        fits = self._fits_better_elsewhere(log_likelihood, ranges, angles)
+        self._elsewhere_scans = self._elsewhere_scans + 1 if fits else 0
+        return self._elsewhere_scans >= self.config.recovery_margin_scans
 
     def _watch_sees_better_pose(
         self, log_likelihood: np.ndarray, estimate: np.ndarray, ranges: np.ndarray, angles: np.ndarray

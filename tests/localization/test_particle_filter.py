@@ -436,3 +436,13 @@ def test_predict_every_other_particle_can_move_the_rest_by_a_step_of_their_own()
     with pytest.raises(ValueError, match="three finite numbers"):
         pf.predict([0.2, 0.0, 0.0], every=2, others=[math.nan, 0.0, 0.0])
     np.testing.assert_array_equal(pf.particles, after)
+
+
+@pytest.mark.parametrize(("scans", "started"), [(1, [True, False, True, True]), (2, [False, False, False, True])])
+def test_a_candidate_must_fit_better_on_several_scans_in_a_row_to_start_the_search(monkeypatch, scans, started):
+    pf = ParticleFilter(box_room(6.0), 7, range_method="exact", kld_sampling=False, recovery_margin_scans=scans)
+    outcomes = iter([True, False, True, True])
+    monkeypatch.setattr(pf, "_fits_better_elsewhere", lambda *args: next(outcomes))
+    results = [pf._fits_better_elsewhere_again(np.zeros(7), np.ones(3), np.zeros(3)) for _ in range(4)]
+    # With 2, the lone first scan and the one after a miss are not enough; the second of two in a row is.
+    assert results == started
