@@ -9,7 +9,7 @@
   the node, not the replay, is where they matter; any other key is an error, as it is for the node.
 
 The file is UTF-8 text (a byte order mark is dropped), named ``*.yaml`` or ``*.yml`` in any case for YAML, read
-with YAML 1.2's floats as ROS reads it (:func:`localization.map.load_yaml`: ``5e-2`` is a number). An
+with YAML 1.2's floats as ROS reads it (:func:`localization.yaml_file.load_yaml`: ``5e-2`` is a number). An
 integer-valued float where a setting is an integer (the lab's ``scan_theta_discretization: 500.0``) is taken as the
 integer. Every other check is the filter config's own, and for the node's parameters a replay's
 (:class:`~experiments.bags.ReplayOptions`): a bad value is an error naming the file and the setting.
