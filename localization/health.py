@@ -11,7 +11,8 @@ return by its measured range ``z`` against the range ``d`` the map predicts:
 
 The health is the share of agreeing beams among those that agree or go through walls. Beams without a return (max
 range, NaN, below ``range_min``) say nothing either, so a lidar dropout, a black wall or a crowd does not look like
-being lost. While the pose is right almost every beam agrees; once it is wrong by more than the tolerance, beams
+being lost; nor does a scan with fewer than ``health_min_beams`` beams that agree or go through walls, whose share
+is chance. While the pose is right almost every beam agrees; once it is wrong by more than the tolerance, beams
 pass through the walls the estimate is next to.
 
 :class:`LostDetector` smooths the score over ``health_time_constant`` seconds and compares it with the filter's
@@ -59,6 +60,14 @@ class HealthConfig:
         "a beam agrees with the map when its range is within this of the range expected from the estimate",
         "m",
         above=0.0,
+    )
+    health_min_beams: int = setting(
+        10,
+        "a scan's health counts only when at least this many of its beams agree or pass through walls; with "
+        "fewer it says nothing, as a scan without returns (in a room of black walls one beam through a wall gave a "
+        "health of 0 and a search over the map)",
+        "beams",
+        minimum=1,
     )
     health_time_constant: float = setting(
         0.5, "time constant of the smoothing of the health score before the lost detector", "s", minimum=0.0
@@ -176,15 +185,18 @@ class ScanHealth:
         The lidar's range limits, mount and map scale.
     tolerance_m : float
         Largest difference, lidar metres, between a measured and an expected range that still agrees.
+    min_beams : int
+        Fewest beams that agree or pass through walls for the scan to have a health (1: any).
     """
 
-    def __init__(self, grid: OccupancyGrid, sensor: SensorConfig, tolerance_m: float) -> None:
+    def __init__(self, grid: OccupancyGrid, sensor: SensorConfig, tolerance_m: float, min_beams: int = 1) -> None:
         self._scale = sensor.lidar_scale_to_map_scale
         self._rays = ExactRangeMethod(grid, max_range=sensor.max_range / self._scale)
         self._offset = sensor.lidar_offset_x
         self._range_min = sensor.range_min
         self._max_range = sensor.max_range
         self._tolerance = float(tolerance_m)
+        self._min_beams = max(int(min_beams), 1)
 
     def __call__(self, pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> float:
         """Health of a scan at ``pose``.
@@ -201,8 +213,8 @@ class ScanHealth:
         Returns
         -------
         float
-            In ``[0, 1]``; NaN when no beam agrees or passes through a wall (the scan says nothing) or the pose is
-            not finite.
+            In ``[0, 1]``; NaN when fewer than ``min_beams`` beams agree or pass through a wall (the scan says
+            nothing) or the pose is not finite.
         """
         if not all(map(math.isfinite, pose[:3])):
             return math.nan  # no pose to check the scan against
@@ -221,7 +233,7 @@ class ScanHealth:
             self._max_range,
             self._tolerance,
         )
-        return agreeing / (agreeing + through) if agreeing + through else math.nan
+        return agreeing / (agreeing + through) if agreeing + through >= self._min_beams else math.nan
 
 
 class LostDetector:

@@ -223,7 +223,9 @@ class ParticleFilter:
         self._log_w_fast: float | None = None
         self.last_injected = 0
         self.last_stopped = 0
-        self._scan_health = ScanHealth(grid, config.sensor, config.health.health_tolerance)
+        self._scan_health = ScanHealth(
+            grid, config.sensor, config.health.health_tolerance, config.health.health_min_beams
+        )
         self._detector = LostDetector(config.health)
         self.health = 0.0
         self._last_scan_s: float | None = None

@@ -31,6 +31,13 @@ def test_health_is_the_share_of_returns_within_the_tolerance_and_beams_without_a
         assert math.isnan(health(np.array(pose), np.full(4, WALL_M), FOUR_WAYS))
 
 
+def test_a_scan_with_fewer_than_min_beams_agreeing_or_through_a_wall_says_nothing():
+    health = ScanHealth(box_room(), SensorConfig(), tolerance_m=0.3, min_beams=3)
+    # One agrees and one went through the east wall; a NaN and a return 2 m short say nothing: 2 of 3.
+    assert math.isnan(health(np.zeros(3), np.array([WALL_M, WALL_M + 1.0, math.nan, 3.0]), FOUR_WAYS))
+    assert health(np.zeros(3), np.array([WALL_M, WALL_M + 1.0, WALL_M, 3.0]), FOUR_WAYS) == pytest.approx(2 / 3)
+
+
 def test_a_return_short_of_the_map_says_nothing_and_one_through_a_wall_disagrees():
     health = ScanHealth(box_room(), SensorConfig(), tolerance_m=0.3)
     # 2 m short (a person in front) is left out; 1 m long went through the wall.

@@ -395,6 +395,36 @@ def test_the_watch_finds_a_car_carried_to_the_mirror_image_of_its_estimate(mirro
     assert _first_back(errors) < 130 and errors[-20:].max() < 0.1
 
 
+@pytest.mark.parametrize("min_beams", [1, 10])
+def test_one_beam_through_a_wall_among_scans_without_returns_sends_the_estimate_off_only_when_one_beam_counts(
+    room, room_sensor, min_beams
+):
+    # The car stands in the L room with black walls: every beam but one returns nothing, and that one reads 1 m
+    # past the wall it points at (a stray return). 100 beams, the filter's scored count, so that it is scored.
+    pose = np.array([2.0, 4.0, 0.0])
+    angles = np.linspace(-2.35, 2.35, 100)
+    pf = ParticleFilter(
+        room,
+        200,
+        rng=np.random.default_rng(5),
+        sensor_model=room_sensor,
+        kld_sampling=False,
+        health_min_beams=min_beams,
+    )
+    pf.initialize(pose)
+    scan = range_method(room, "exact").ranges(pose, angles)[0]
+    for _ in range(10):
+        pf.update(scan, angles)
+    assert not pf.lost and pf.health == 1.0
+    dark = np.full(angles.size, np.inf)
+    dark[50] = scan[50] + 1.0  # straight ahead, through the east wall
+    errors = [np.hypot(*(pf.update(dark, angles)[:2] - pose[:2])) for _ in range(10)]
+    if min_beams == 1:  # flagged on the first scan, and the search wanders off: 0.86 m after 10 scans
+        assert pf.lost and max(errors) > 0.5
+    else:
+        assert not pf.lost and pf.health == 1.0 and max(errors) < 0.05
+
+
 @pytest.mark.parametrize("seed", [1, 3, 5])
 def test_a_health_a_little_short_while_driving_sends_the_search_over_the_whole_map(mirror, seed):
     grid, sensor_model = mirror
