@@ -370,7 +370,7 @@ class Localizer:
             if scan is None or not self._accept_scan_stamp(stamp_ns):
                 return None
             ranges, angles = scan
-            self._warn_if_beams_capped(pf, stamp_ns, angles)
+            self._check_beam_geometry(pf, stamp_ns, angles)
             ahead = self._twists.advance(stamp_ns / 1e9)
             if ahead.odometry is not None:
                 self._predict(pf, stamp_ns, ahead.odometry)
@@ -413,6 +413,9 @@ class Localizer:
             ranges, angles = ranges[::-1], angles[::-1]
         suspicious = _count_suspicious(ranges)
         if suspicious:
+            # A negative range is no reading, as NaN is: to every part of the filter, not to the sensor model alone
+            # (the scan matching took them for returns nearer than its nearest range, a lidar against a wall).
+            ranges = np.where(ranges < 0.0, np.nan, ranges)
             self._warn(
                 stamp_ns,
                 "scan",
@@ -421,12 +424,22 @@ class Localizer:
             )
         return ranges, angles
 
-    def _warn_if_beams_capped(self, pf: ParticleFilter, stamp_ns: int, angles: np.ndarray) -> None:
-        """Warn, once per scan geometry, when the field of view holds fewer beams than the filter scores."""
+    def _check_beam_geometry(self, pf: ParticleFilter, stamp_ns: int, angles: np.ndarray) -> None:
+        """Warn when a scan's beams differ from the previous scan's (the scan is used as it says), and once per
+        scan geometry when the field of view holds fewer beams than the filter scores."""
         geometry = (angles.size, float(angles[0]), float(angles[-1]))
-        if geometry == self._beam_geometry:
+        previous = self._beam_geometry
+        if geometry == previous:
             return
         self._beam_geometry = geometry
+        if previous is not None:
+            self._warn(
+                stamp_ns,
+                "scan",
+                f"the scan's beams changed from {previous[0]} over [{previous[1]:.4f}, {previous[2]:.4f}] rad to "
+                f"{geometry[0]} over [{geometry[1]:.4f}, {geometry[2]:.4f}] rad (another lidar or driver setting "
+                "on the topic?): using the scan's own angles",
+            )
         scored, wanted = pf.beams_for(angles)[0].size, self.config.sensor.num_beams_per_particle
         if scored < wanted:
             self._warn(

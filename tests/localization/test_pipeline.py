@@ -171,6 +171,37 @@ def test_nan_and_negative_ranges_are_used_with_a_warning_and_infinities_silently
     assert "invalid_ranges='max'" in warning.message and str(warning).startswith("t=0.005: scan: ")
 
 
+def test_negative_ranges_weigh_and_match_as_nan_ranges_do(room):
+    # The car drives at 1 m/s while the lidar reports only -1: before, the scan matching took the ranges for returns
+    # nearer than its nearest range (a lidar against a wall) and held half the cloud still (0.52 m for 0.985 m).
+    estimates = {}
+    for name, value in (("nan", np.nan), ("negative", -1.0)):
+        localizer = still_localizer(room)
+        bad = np.full(ANGLES.size, value)
+        for step in range(51):
+            localizer.on_odometry(step * 20 * MS, 1.0, 0.0, 0.0)
+            if step % 2 == 1:
+                estimate = localizer.on_scan(step * 20 * MS + 5 * MS, bad, ANGLES)
+        estimates[name] = estimate.mean
+        assert all("1081 of 1081 ranges are NaN or negative" in w.message for w in localizer.warnings)
+    np.testing.assert_array_equal(estimates["negative"], estimates["nan"])
+    assert estimates["negative"][0] == pytest.approx(0.985, abs=1e-9)  # the odometry's, to the last scan's stamp
+
+
+def test_a_scan_whose_beams_change_is_used_with_a_warning_naming_both_geometries(room):
+    localizer = still_localizer(room)
+    narrow = scan_angles(-1.0, 2.0 / 540, 541)
+    assert localizer.on_scan(5 * MS, true_scan(room, [0.0, 0.0, 0.0]), ANGLES) is not None
+    assert localizer.on_scan(30 * MS, np.full(narrow.size, 2.0), narrow) is not None
+    assert localizer.on_scan(55 * MS, np.full(narrow.size, 2.0), narrow) is not None  # the same again: no warning
+    (warning,) = localizer.warnings
+    assert warning.message == (
+        "the scan's beams changed from 1081 over [-2.3562, 2.3562] rad to 541 over [-1.0000, 1.0000] rad "
+        "(another lidar or driver setting on the topic?): using the scan's own angles"
+    )
+    assert warning.stamp_ns == 30 * MS
+
+
 def test_scan_stamps_a_duplicate_and_a_step_back_are_dropped_and_a_gap_is_used(room):
     localizer = still_localizer(room)
     scan = true_scan(room, [0.0, 0.0, 0.0])
