@@ -403,35 +403,64 @@ def replay_bag(bag_dir, grid, config, seed=0, options=None, source=None):
 
 
 def _lidar_offset_from_tf(reader, scan_topic):
-    """The x of the static transform to the scan's frame (base_link -> laser), or None if the bag has none."""
+    """The x of the static transform to the scan's frame (base_link -> laser), or None if the bag has none.
+
+    Raises
+    ------
+    BagError
+        If that transform's x is not a finite number (naming the bag, the frames and ``--lidar-offset``).
+    """
     statics = [c for c in reader.connections if c.topic == "/tf_static"]
     scans = [c for c in reader.connections if c.topic == scan_topic]
     if not statics:
         return None
     frame = None
-    for connection, _, raw in reader.messages(connections=scans):
+    for connection, _, raw in read_messages(reader, scans):
         frame = reader.deserialize(raw, connection.msgtype).header.frame_id
         break
-    for connection, _, raw in reader.messages(connections=statics):
+    for connection, _, raw in read_messages(reader, statics):
         for transform in reader.deserialize(raw, connection.msgtype).transforms:
             if transform.child_frame_id == frame:
-                return float(transform.transform.translation.x)
+                offset = float(transform.transform.translation.x)
+                if not math.isfinite(offset):
+                    raise BagError(
+                        f"{reader.paths[0]}: /tf_static: the transform {transform.header.frame_id} -> {frame}: "
+                        f"expected a finite translation x (the lidar's offset), got {offset}; give --lidar-offset"
+                    )
+                return offset
     return None
 
 
+def read_messages(reader, connections):
+    """``reader.messages(connections=connections)``; a storage that fails to read (a damaged chunk, a database
+    that does not read) is a :class:`BagError` naming the bag and how far it was read."""
+    messages = reader.messages(connections=connections)
+    count, timestamp = 0, None
+    while True:
+        try:
+            connection, timestamp, raw = next(messages)
+        except StopIteration:
+            return
+        except Exception as exc:  # rosbags and its storages raise their own error types, and Python's
+            after = f" after {count} message(s), the last logged at {timestamp * 1e-9:.3f} s" if count else ""
+            raise BagError(f"{reader.paths[0]}: cannot read the bag's messages{after}: {exc!r}") from None
+        count += 1
+        yield connection, timestamp, raw
+
+
 def messages_in_time_order(reader, connections, priority):
-    """``(connection, raw)`` by bag timestamp; messages with one timestamp by topic ``priority``.
+    """``(connection, timestamp, raw)`` by bag timestamp (ns); messages with one timestamp by topic ``priority``.
 
     A simulator publishes the odometry and the scan of one physics step with one stamp; the filter must see them
     in that order (predict, then update), whatever order the storage returns them in.
     """
     batch, batch_time = [], None
-    for connection, timestamp, raw in reader.messages(connections=connections):
+    for connection, timestamp, raw in read_messages(reader, connections):
         if timestamp != batch_time and batch:
             yield from sorted(batch, key=lambda item: priority[item[0].topic])
             batch = []
         batch_time = timestamp
-        batch.append((connection, raw))
+        batch.append((connection, timestamp, raw))
     yield from sorted(batch, key=lambda item: priority[item[0].topic])
 
 
@@ -453,6 +482,7 @@ class _Replay:
         self.reference, self.reference_stamp, self.odometry_origin = None, -math.inf, None
         self.odometry_pose = np.full(3, np.nan)
         self.rows, self.snapshot_times, self.snapshots = [], [], []
+        self.scans = 0  # scan messages decoded
 
     def warn(self, stamp_ns, source, message):
         self.localizer.warnings.append(PipelineWarning(stamp_ns, source, message))
@@ -469,16 +499,23 @@ class _Replay:
             options.scan_topic: self.scan,
         }
         started = time.perf_counter()
-        for connection, raw in messages_in_time_order(reader, connections, priority):
+        unstamped = set()
+        for connection, timestamp, raw in messages_in_time_order(reader, connections, priority):
             try:
                 msg = reader.deserialize(raw, connection.msgtype)
             except Exception as exc:  # a damaged message: rosbags raises its own error types
                 self.warn(None, connection.topic, f"ignored a message that cannot be decoded: {exc}")
                 continue
-            handlers[connection.topic](msg, _stamp_ns(msg.header))
+            stamp_ns = _stamp_ns(msg.header)
+            if stamp_ns == 0 and timestamp != 0:  # as the node stamps such a message with its clock: the recorder's
+                if connection.topic not in unstamped:
+                    unstamped.add(connection.topic)
+                    self.warn(timestamp, connection.topic, "header stamp 0: using the times the bag logged")
+                stamp_ns = timestamp
+            handlers[connection.topic](msg, stamp_ns)
         wall = time.perf_counter() - started
         if not self.rows:
-            raise BagError(f"{reader.paths[0]}: the bag has no usable messages on {options.scan_topic}")
+            raise BagError(f"{reader.paths[0]}: the bag has no usable messages on {options.scan_topic}{self.why()}")
         table = np.array(self.rows, dtype=float)
         return EpisodeRecord(
             scenario=source,
@@ -492,6 +529,13 @@ class _Replay:
             sim_s=float(table[-1, 0] - table[0, 0]),
             wall_s=wall,
         )
+
+    def why(self):
+        """Why no scan was used, for the error: how many came and the first warning about a scan."""
+        if not self.scans:
+            return ": it has none"
+        first = next((w for w in self.localizer.warnings if w.source == "scan"), None)
+        return f": {self.scans} scan(s), none used" + ("" if first is None else f"; the first warning: {first}")
 
     def initial_pose(self, msg, stamp_ns):
         if not self.localizer.initialized and self.options.initial != "reference":
@@ -547,6 +591,7 @@ class _Replay:
             self.localizer.on_initial_pose(np.asarray(initial, dtype=float), np.diag(std), stamp_ns)
 
     def scan(self, msg, stamp_ns):
+        self.scans += 1
         if not self.localizer.initialized:
             self.start(stamp_ns)
         ranges = np.asarray(msg.ranges, dtype=np.float32)

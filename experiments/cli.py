@@ -308,7 +308,7 @@ def command_replay(args):
         max_odometry_dt = settings.node.get("max_odometry_dt", max_odometry_dt)
     config = _replaced(config, dict(_setting(item) for item in args.set), "--set")
     if args.lidar_offset is not None:
-        config = config.replace(lidar_offset_x=args.lidar_offset)
+        config = _replaced(config, {"lidar_offset_x": args.lidar_offset}, "--lidar-offset")
     reference = DEFAULT_REFERENCE_TOPIC if args.reference is None else args.reference
     try:
         options = ReplayOptions(

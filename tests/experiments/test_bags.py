@@ -277,3 +277,96 @@ def test_an_unknown_key_in_a_params_file_is_an_error_and_a_lab_key_is_a_note(rec
     assert "lab.yaml: not used by a replay: ['angle_step', 'map_frame']" in capsys.readouterr().err
     assert main([*arguments, str(tmp_path / "typo.yaml")]) == EXIT_USAGE
     assert "typo.yaml: unknown parameter(s) ['num_partcles']" in capsys.readouterr().err
+
+
+def _copy_bag(source, target, change, storage="mcap"):
+    """A copy of the bag ``source`` with each message passed through ``change(topic, message)`` (in place)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    from experiments.bags import _typestore
+
+    store = _typestore()
+    with Reader(source) as reader, Writer(target, version=8, storage_plugin=StoragePlugin[storage.upper()]) as writer:
+        connections = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
+        for connection, timestamp, raw in reader.messages():
+            message = store.deserialize_cdr(raw, connection.msgtype)
+            change(connection.topic, message)
+            writer.write(connections[connection.id], timestamp, store.serialize_cdr(message, connection.msgtype))
+
+
+def test_a_bag_whose_scans_are_all_dropped_says_why(recorded, tmp_path):
+    # Before, the error said only "no usable messages on /scan", and the reason was in no file.
+    scenario, bag, _ = recorded
+
+    def no_increment(topic, message):
+        if topic == "/scan":
+            message.angle_increment = 0.0
+
+    _copy_bag(bag, tmp_path / "flat", no_increment)
+    with pytest.raises(BagError) as error:
+        replay_bag(tmp_path / "flat", load_map(scenario.map_path), scenario.filter)
+    assert str(error.value) == (
+        f"{tmp_path / 'flat'}: the bag has no usable messages on /scan: 160 scan(s), none used; the first warning: "
+        "t=0.025: scan: ignored a scan: scan angle_increment is 0: the beams' angles are unknown"
+    )
+    from rosbags.rosbag2 import Reader, Writer
+
+    from experiments.bags import _typestore
+
+    with Reader(bag) as reader, Writer(tmp_path / "empty", version=8) as writer:  # the topics, but no message
+        for connection in reader.connections:
+            writer.add_connection(connection.topic, connection.msgtype, typestore=_typestore())
+    with pytest.raises(BagError, match=r"empty: the bag has no usable messages on /scan: it has none$"):
+        replay_bag(tmp_path / "empty", load_map(scenario.map_path), scenario.filter)
+
+
+def test_header_stamps_of_zero_are_replaced_by_the_bags_log_times(recorded, tmp_path):
+    # Before, every scan after the first was a duplicate of stamp 0: the replay "succeeded" on one scan.
+    scenario, bag, record = recorded
+
+    def unstamped(topic, message):
+        if topic in ("/scan", "/odom"):
+            message.header.stamp.sec, message.header.stamp.nanosec = 0, 0
+
+    _copy_bag(bag, tmp_path / "zero", unstamped)
+    replayed = replay_bag(tmp_path / "zero", load_map(scenario.map_path), scenario.filter, seed=2)
+    np.testing.assert_array_equal(replayed.timeseries["t"], record.timeseries["t"])  # the recorder logs at the stamp
+    np.testing.assert_array_equal(replayed.timeseries["est_x"], record.timeseries["est_x"])
+    assert sorted((w["source"], w["message"]) for w in replayed.warnings) == [
+        ("/odom", "header stamp 0: using the times the bag logged"),
+        ("/scan", "header stamp 0: using the times the bag logged"),
+    ]
+
+
+def test_a_static_transform_that_is_not_finite_is_an_error_naming_the_frames(recorded, tmp_path, capsys):
+    scenario, bag, _ = recorded
+
+    def broken_mount(topic, message):
+        if topic == "/tf_static":
+            message.transforms[0].transform.translation.x = float("nan")
+
+    _copy_bag(bag, tmp_path / "mount", broken_mount)
+    with pytest.raises(BagError, match=r"/tf_static: the transform base_link -> laser: expected a finite translation"):
+        replay_bag(tmp_path / "mount", load_map(scenario.map_path), scenario.filter.replace(lidar_offset_x=0.0))
+    arguments = ["replay", str(tmp_path / "mount"), "--map", "basement_loop", "--out", str(tmp_path / "out")]
+    assert main(arguments) == EXIT_USAGE
+    assert "give --lidar-offset" in capsys.readouterr().err
+    assert main([*arguments, "--lidar-offset", "nan"]) == EXIT_USAGE  # was a traceback
+    assert "--lidar-offset: lidar_offset_x: expected a finite number, got nan" in capsys.readouterr().err
+    assert main([*arguments, "--lidar-offset", "0.25", "--quiet"]) == EXIT_OK
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_bag_whose_storage_is_damaged_is_an_error_naming_the_bag(recorded, tmp_path, capsys, storage):
+    _, bag, _ = recorded
+    _copy_bag(bag, tmp_path / "damaged", lambda topic, message: None, storage=storage)
+    (data,) = [p for p in (tmp_path / "damaged").iterdir() if p.suffix in (".mcap", ".db3")]
+    content = bytearray(data.read_bytes())
+    content[len(content) // 3 : len(content) // 3 + 4000] = b"\xff" * 4000
+    data.write_bytes(bytes(content))
+    assert (
+        main(["replay", str(tmp_path / "damaged"), "--map", "basement_loop", "--out", str(tmp_path / "o")])
+        == EXIT_USAGE
+    )
+    assert f"racelab: error: {tmp_path / 'damaged'}: cannot " in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

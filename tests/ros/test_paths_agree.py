@@ -90,7 +90,7 @@ def _node_estimates(harness, scenario, bag):
     with AnyReader([bag]) as reader:
         connections = [c for c in reader.connections if c.topic in ("/initialpose", "/odom", "/scan")]
         priority = {"/initialpose": 0, "/odom": 1, "/scan": 2}
-        for connection, raw in messages_in_time_order(reader, connections, priority):
+        for connection, _, raw in messages_in_time_order(reader, connections, priority):
             if connection.topic == "/scan":
                 before = len(harness.poses)
                 harness.scan_pub.publish(deserialize_message(bytes(raw), LaserScan))
