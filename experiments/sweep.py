@@ -49,6 +49,9 @@ SWEEP_FILE = "sweep.json"
 """Next to ``summary.csv``: the sweep's name, file, base scenario, grid keys, workers and numba threads per run."""
 MAX_SEEDS = 10_000
 """The largest seed count a sweep file may ask for (``seeds = N``): more is a typo, not a sweep."""
+MAX_RUNS = 100_000
+"""The most runs (grid points x seeds) a sweep file may make: more is a typo, and expanding it would hang the loader
+(each grid point is read through the strict loader, about 7 ms)."""
 MAX_RUN_NAME = 250
 """Bytes of a run's folder name at most: file systems take 255, and the temporary ``.<name>.tmp`` adds 5."""
 
@@ -171,6 +174,10 @@ def load_sweep(path):
             raise ScenarioError(f"{path}: grid.{key}: expected distinct values, got {', '.join(repeated)} twice")
     if len(set(seeds)) != len(seeds):
         raise ScenarioError(f"{path}: seeds: expected distinct seeds, got {seeds}")
+    count = math.prod(len(values) for values in grid.values()) * len(seeds)
+    if count > MAX_RUNS:
+        sizes = " x ".join([*(str(len(values)) for values in grid.values()), f"{len(seeds)} seeds"])
+        raise ScenarioError(f"{path}: grid: expected at most {MAX_RUNS} runs, got {sizes} = {count}")
     base_path, base = _base_table(path, base)
     for key, value in fixed.items():
         apply_dotted(base, key, value, f"{path}: set")

@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 
-from experiments.sweep import RunSpec, apply_dotted, load_sweep, run_sweep
+from experiments.sweep import MAX_RUNS, RunSpec, apply_dotted, load_sweep, run_sweep
 from experiments.tables import ScenarioError
 
 
@@ -62,6 +62,15 @@ def test_bad_grids_fail_before_anything_runs(sweep_file, grid, message):
 def test_repeated_seeds_are_refused(sweep_file):
     with pytest.raises(ScenarioError, match=r"seeds: expected distinct seeds, got \[0, 1, 0\]"):
         load_sweep(sweep_file('"driver.speed_mps" = [1.0]', seeds="[0, 1, 0]"))
+
+
+def test_a_grid_of_more_runs_than_a_sweep_takes_is_refused_before_it_is_expanded(sweep_file):
+    # 300 x 300 x 300 values x 3 seeds: the loader read grid point after grid point for hours.
+    values = ", ".join(str(v) for v in range(1, 301))
+    grid = "\n".join(f'"filter.{key}" = [{values}]' for key in ("num_particles", "min_particles", "max_particles"))
+    message = rf"grid: expected at most {MAX_RUNS} runs, got 300 x 300 x 300 x 3 seeds = 81000000$"
+    with pytest.raises(ScenarioError, match=message):
+        load_sweep(sweep_file(grid, seeds="3"))
 
 
 def test_apply_dotted_into_a_value_is_an_error():
