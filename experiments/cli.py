@@ -27,6 +27,7 @@ from experiments.bags import BagError
 from experiments.results import (
     DEFAULT_RESULTS_DIR,
     PROJECT_ROOT,
+    RunFileError,
     RunWriteError,
     git_state,
     is_run_dir,
@@ -619,6 +620,7 @@ def main(argv=None):
         MapNotFoundError,
         MapFileError,
         UsageError,
+        RunFileError,
         FileNotFoundError,
         FileExistsError,
     ) as exc:

@@ -283,31 +283,61 @@ def is_run_dir(path):
     return (Path(path) / "timeseries.csv").is_file() and read_metrics(path) is not None
 
 
+class RunFileError(ValueError):
+    """A result file that is there but does not read (changed or damaged since it was written); the message names
+    the file and what was expected."""
+
+
 def load_run(path):
-    """Read a run folder written by :func:`write_run`; raises FileNotFoundError naming what is missing."""
+    """Read a run folder written by :func:`write_run`.
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the file that is missing.
+    RunFileError
+        Naming the file that does not read.
+    """
     path = Path(path)
     for name in ("timeseries.csv", METRICS_FILE, "events.json", "manifest.json"):
         if not (path / name).is_file():
             raise FileNotFoundError(f"{path}: not a finished run: {name} is missing")
-    table = np.loadtxt(path / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
-    header = (path / "timeseries.csv").read_text().split("\n", 1)[0].split(",")
-    timeseries = {name: table[:, i] for i, name in enumerate(header)}
     metrics = read_metrics(path)
     if metrics is None:
         raise FileNotFoundError(f"{path}: not a finished run: {METRICS_FILE} does not read (empty or not JSON)")
     particles_file = path / "particles.npz"
     if particles_file.is_file():
-        with np.load(particles_file) as data:
-            times, particles = data["times"], data["particles"]
+        times, particles = _read_run_file(particles_file, _read_particles)
     else:
         times, particles = np.zeros(0), np.zeros((0, 0, 3), dtype=np.float32)
     return RunResult(
         path=path,
-        timeseries=timeseries,
+        timeseries=_read_run_file(path / "timeseries.csv", _read_timeseries),
         metrics=metrics,
-        events=json.loads((path / "events.json").read_text()),
+        events=_read_run_file(path / "events.json", lambda file: json.loads(file.read_text())),
         particle_times=times,
         particles=particles,
-        manifest=json.loads((path / "manifest.json").read_text()),
+        manifest=_read_run_file(path / "manifest.json", lambda file: json.loads(file.read_text())),
         settings=read_toml(path / "scenario.resolved.toml") if (path / "scenario.resolved.toml").is_file() else {},
     )
+
+
+def _read_run_file(file, read):
+    """``read(file)``; a file that does not read is a :class:`RunFileError` naming it."""
+    try:
+        return read(file)
+    except Exception as exc:  # numpy, zipfile and json each raise their own types for a damaged file
+        raise RunFileError(f"{file}: does not read as the file a run writes: {exc}") from None
+
+
+def _read_timeseries(file):
+    table = np.loadtxt(file, delimiter=",", skiprows=1, ndmin=2)
+    header = file.read_text().split("\n", 1)[0].split(",")
+    if table.shape[1] != len(header):
+        raise ValueError(f"{table.shape[1]} columns of numbers under a header of {len(header)}")
+    return {name: table[:, i] for i, name in enumerate(header)}
+
+
+def _read_particles(file):
+    with np.load(file) as data:
+        return data["times"], data["particles"]

@@ -37,7 +37,15 @@ from pathlib import Path
 
 from experiments.pool import DONE, FAILED, FAILED_FILE, PENDING, lost_workers, numba_threads, run_status, run_tasks
 from experiments.real_benchmark import LogReplay, find_logs, log_name, prepare_log
-from experiments.results import METRICS_FILE, PROJECT_ROOT, dumps_json, git_state, utc_stamp, write_atomically
+from experiments.results import (
+    METRICS_FILE,
+    PROJECT_ROOT,
+    RunFileError,
+    dumps_json,
+    git_state,
+    utc_stamp,
+    write_atomically,
+)
 from experiments.scenario import scenario_from_table
 from experiments.sweep import RunSpec, csv_cell
 from experiments.tables import ScenarioError, read_toml
@@ -469,8 +477,13 @@ def write_suite(cases, out_dir, runs_wall_s=None, numba_threads_per_run=None):
 
 
 def read_suite(suite_dir):
-    """Read ``suite_dir/suite.json`` (JSON nulls as NaN in the metric columns); FileNotFoundError if missing."""
-    suite = json.loads((Path(suite_dir) / SUITE_FILE).read_text())
+    """Read ``suite_dir/suite.json`` (JSON nulls as NaN in the metric columns); FileNotFoundError if missing,
+    :class:`~experiments.results.RunFileError` naming it if it does not read."""
+    path = Path(suite_dir) / SUITE_FILE
+    try:
+        suite = json.loads(path.read_text())
+    except ValueError as exc:
+        raise RunFileError(f"{path}: does not read as the file a suite writes: {exc}") from None
     for entry in suite["cases"]:
         for key, value in entry.items():
             if key.endswith(("_mean", "_worst")) and value is None:

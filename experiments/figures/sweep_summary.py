@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.results import RunFileError
 from experiments.tables import is_number
 
 METRIC_LABELS = {
@@ -156,7 +157,7 @@ def metric_label(metric):
 
 
 def read_summary(sweep_dir):
-    """Read ``sweep_dir/summary.csv``; raises FileNotFoundError or ValueError naming the file and the problem."""
+    """Read ``sweep_dir/summary.csv``; raises FileNotFoundError or RunFileError naming the file and the problem."""
     path = Path(sweep_dir) / "summary.csv"
     with path.open(newline="") as stream:
         reader = csv.DictReader(stream)
@@ -164,7 +165,7 @@ def read_summary(sweep_dir):
         rows = list(reader)
     for required in ("run", "seed", "status"):
         if required not in header:
-            raise ValueError(f"{path}: not a sweep summary: no {required!r} column (columns: {header})")
+            raise RunFileError(f"{path}: not a sweep summary: no {required!r} column (columns: {header})")
     keys = tuple(header[header.index("run") + 1 : header.index("seed")])
     skipped = {}
     for row in rows:

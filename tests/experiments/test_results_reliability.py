@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import stat
 import threading
 from pathlib import Path
@@ -296,3 +297,31 @@ def test_a_run_whose_files_cannot_all_be_written_exits_1_with_one_clear_line(inp
     assert status == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("racelab: error: ") and "particles.npz" in line and "No space left" in line
+
+
+@pytest.mark.parametrize(
+    ("name", "damage", "message"),
+    [
+        ("timeseries.csv", lambda text: text[:500], "20 columns of numbers under a header of 22"),  # killed mid-row
+        ("timeseries.csv", lambda text: text.split("\n", 1)[0] + "\n1,2\n", "2 columns of numbers under a header of"),
+        ("events.json", lambda text: text[:10], "Unterminated string"),
+    ],
+)
+def test_a_run_file_damaged_since_it_was_written_is_an_error_naming_it(record, tmp_path, capsys, name, damage, message):
+    # Before, `racelab figures` ended in numpy's or json's traceback, naming no file.
+    out = results.write_run(record, record.metrics(), tmp_path / "run")
+    (out / name).write_text(damage((out / name).read_text()))
+    expected = f"^{re.escape(str(out / name))}: does not read as the file a run writes: {message}"
+    with pytest.raises(results.RunFileError, match=expected):
+        results.load_run(out)
+    assert main(["figures", str(out), "--no-animation"]) == EXIT_USAGE
+    assert f"racelab: error: {out / name}: does not read" in capsys.readouterr().err
+
+
+def test_a_damaged_suite_file_is_an_error_naming_it(tmp_path, capsys):
+    (tmp_path / "suite.json").write_text('{"cases": [')
+    assert main(["figures", str(tmp_path)]) == EXIT_USAGE
+    assert (
+        f"racelab: error: {tmp_path / 'suite.json'}: does not read as the file a suite writes"
+        in capsys.readouterr().err
+    )
