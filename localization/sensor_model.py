@@ -170,7 +170,7 @@ def _measured_pixels(
     for b in range(observation.shape[0]):
         z = observation[b]
         if _is_valid_range(z, range_min):
-            out[b] = min(math.floor(z / pixel_m + 0.5), z_max)
+            out[b] = math.floor(min(z / pixel_m, z_max) + 0.5)  # capped first: a huge z overflows an int64
         else:
             out[b] = invalid_value
     return out

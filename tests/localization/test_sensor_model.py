@@ -65,6 +65,9 @@ def test_invalid_ranges_become_max_returns_or_are_dropped():
     beyond = good.copy()
     beyond[[1, 3]] = 1e6  # clipped to z_max: what a max-range return reads as
     np.testing.assert_array_equal(as_max.log_likelihood(particles, bad), as_max.log_likelihood(particles, beyond))
+    huge = good.copy()
+    huge[[1, 3]] = [1e30, np.finfo(float).max]  # past an int64's reach in table pixels: capped before rounding
+    np.testing.assert_array_equal(as_max.measured_pixels(huge), as_max.measured_pixels(beyond))
     kept = [0, 2, 4]
     np.testing.assert_allclose(
         dropping.log_likelihood(particles, bad),
