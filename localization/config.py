@@ -51,6 +51,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "num_beams_per_particle": 100,
         "recovery": "off",
         "walls_stop_particles": False,
+        "min_scan_returns": 0,
         "kld_sampling": False,
         "scan_matching": False,
         **{name: None for name in FILTER_MODEL_DEFAULTS},
@@ -162,6 +163,14 @@ class FilterConfig:
         "health recovery: the watch's evidence at which the pose is flagged lost",
         "squashed log-likelihood per scored beam",
         above=0.0,
+    )
+    min_scan_returns: int = setting(
+        10,
+        "while the pose is tracked, a scan with fewer returns than this among its scored beams is not weighed, and "
+        "the particles keep the odometry's motion: in a room of black walls the beam model's max-range returns "
+        "pulled the cloud towards open space, 1.5 m off in 2 s (0: every scan is weighed, as the lab's filter does)",
+        "beams",
+        minimum=0,
     )
     walls_stop_particles: bool = setting(
         True, "a particle whose motion would end in a wall or off the map does not make it (map-aware motion)"

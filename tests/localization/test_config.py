@@ -48,6 +48,7 @@ def test_defaults_are_the_lab_numbers_except_the_measured_ones():
         defaults.replace(
             recovery="off",
             walls_stop_particles=False,
+            min_scan_returns=0,
             kld_sampling=False,
             scan_matching=False,
             **{k: config.value(k) for k in FILTER_MODEL_DEFAULTS},

@@ -395,12 +395,33 @@ def test_the_watch_finds_a_car_carried_to_the_mirror_image_of_its_estimate(mirro
     assert _first_back(errors) < 130 and errors[-20:].max() < 0.1
 
 
+def test_while_tracked_a_scan_with_fewer_than_min_scan_returns_changes_nothing(room, room_sensor):
+    pose = np.array([2.0, 4.0, 0.0])
+    angles = np.linspace(-2.35, 2.35, 100)
+    scan = range_method(room, "exact").ranges(pose, angles)[0]
+    dark = np.full(angles.size, np.inf)  # black walls: nothing returns
+    dark[:9] = scan[:9]
+
+    def weighed(ranges, **settings):
+        pf = ParticleFilter(room, 200, rng=np.random.default_rng(9), sensor_model=room_sensor, **settings)
+        pf.initialize(pose)
+        before = pf.particles, pf.weights
+        pf.weigh(ranges, angles)
+        return not (np.array_equal(pf.particles, before[0]) and np.array_equal(pf.weights, before[1]))
+
+    assert not weighed(dark)  # 9 returns, under the default 10
+    assert weighed(dark, min_scan_returns=9)
+    assert weighed(np.where(np.arange(angles.size) < 10, scan, np.inf))
+    assert weighed(np.full(angles.size, np.inf), min_scan_returns=0)  # the lab's filter weighs every scan
+
+
 @pytest.mark.parametrize("min_beams", [1, 10])
 def test_one_beam_through_a_wall_among_scans_without_returns_sends_the_estimate_off_only_when_one_beam_counts(
     room, room_sensor, min_beams
 ):
     # The car stands in the L room with black walls: every beam but one returns nothing, and that one reads 1 m
-    # past the wall it points at (a stray return). 100 beams, the filter's scored count, so that it is scored.
+    # past the wall it points at (a stray return). 100 beams, the filter's scored count, so that it is scored; every
+    # scan weighed, so that the health alone decides.
     pose = np.array([2.0, 4.0, 0.0])
     angles = np.linspace(-2.35, 2.35, 100)
     pf = ParticleFilter(
@@ -410,6 +431,7 @@ def test_one_beam_through_a_wall_among_scans_without_returns_sends_the_estimate_
         sensor_model=room_sensor,
         kld_sampling=False,
         health_min_beams=min_beams,
+        min_scan_returns=0,
     )
     pf.initialize(pose)
     scan = range_method(room, "exact").ranges(pose, angles)[0]
