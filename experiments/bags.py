@@ -352,8 +352,9 @@ def replay_bag(bag_dir, grid, config, seed=0, options=None, source=None):
     grid : OccupancyGrid
         The map to localise in.
     config : localization.config.FilterConfig
-        The filter's settings; a ``lidar_offset_x`` of 0 is replaced by the bag's static transform to the scan's
-        frame, if it has one.
+        The filter's settings; a ``lidar_offset_x`` of 0 is replaced by the x of the bag's static transform to the
+        scan's frame, if it has one. A lidar that transform mounts upside down has its scans mirrored back; the
+        rest of the mount that the filter does not model (a lateral offset, a yaw, a tilt) is a warning.
     seed : int
         The filter's generator is ``default_rng(seed_streams(seed)[1])``, as in a simulated run of that seed.
     options : ReplayOptions, optional
@@ -370,7 +371,9 @@ def replay_bag(bag_dir, grid, config, seed=0, options=None, source=None):
     ------
     BagError
         If the bag cannot be read, or lacks the scan or odometry topic or a required reference topic (the
-        message lists the topics it has).
+        message lists the topics it has), or its static transform to the scan's frame has a rotation that is not
+        finite or (when its offset is used) a translation that is not finite or farther from base_link than
+        :data:`MAX_LIDAR_MOUNT_OFFSET_M`, before any message is replayed.
     InitialPoseError
         If the initial pose given is not in a free cell of ``grid``, before any message is read.
     """
@@ -394,41 +397,109 @@ def replay_bag(bag_dir, grid, config, seed=0, options=None, source=None):
             if options.reference_required:
                 raise BagError(f"{bag_dir}: no reference pose topic {reference}; the bag has {listing}")
             reference = None
-        if config.sensor.lidar_offset_x == 0.0:
-            offset = _lidar_offset_from_tf(reader, options.scan_topic)
-            if offset is not None:
-                config = config.replace(lidar_offset_x=offset)
-        replay = _Replay(grid, config, seed, dataclasses.replace(options, reference_topic=reference))
+        use_offset = config.sensor.lidar_offset_x == 0.0
+        offset, mirrored, notes = _lidar_mount(reader, bag_dir, options.scan_topic, use_offset)
+        if offset is not None:
+            config = config.replace(lidar_offset_x=offset)
+        replay = _Replay(grid, config, seed, dataclasses.replace(options, reference_topic=reference), mirrored)
+        for note in notes:
+            replay.warn(None, "/tf_static", note)
         return replay.run(reader, source)
 
 
-def _lidar_offset_from_tf(reader, scan_topic):
-    """The x of the static transform to the scan's frame (base_link -> laser), or None if the bag has none.
+MAX_LIDAR_MOUNT_OFFSET_M = 2.0
+"""The farthest from base_link a bag's static transform may put the lidar, m. The car is 0.5 m long: a transform
+that puts its lidar farther away is a wrong transform (a unit mix-up, another robot's frames), not a mount."""
+MOUNT_LATERAL_TOLERANCE_M = 0.01
+"""A lidar mounted farther than this beside the car's axis is reported: the filter models a forward offset only."""
+MOUNT_ANGLE_TOLERANCE = math.radians(1.0)
+"""A lidar turned (yaw) or tilted (roll, pitch) by more than this, rad, is reported: the filter models neither."""
+
+
+def _lidar_mount(reader, bag_dir, scan_topic, use_offset):
+    """What a replay takes from the bag's static transform to the scan's frame (base_link -> laser).
+
+    The filter models a lidar ``lidar_offset_x`` ahead of base_link, facing forward, level. The transform's x is
+    that offset (when ``use_offset``: the settings give none); a lidar mounted upside down (its z axis pointing
+    down, a roll of pi) sees the world mirrored, and its scans are turned back (as amcl does); the rest of the
+    mount (a lateral offset, a yaw, a tilt) is reported and left out.
+
+    Returns
+    -------
+    offset : float or None
+        The lidar's offset ahead of base_link, m, when ``use_offset`` and the bag has the transform.
+    mirrored : bool
+        Whether the lidar is mounted upside down, so that beam ``i`` points at ``-(angle_min + i *
+        angle_increment)`` in base_link's frame.
+    notes : list of str
+        Warnings for the replay's events: what of the mount the filter does not model, and a mirrored scan.
 
     Raises
     ------
     BagError
-        If that transform's x is not a finite number (naming the bag, the frames and ``--lidar-offset``).
+        If the transform's rotation, or its translation when used, is not finite, or the translation puts the
+        lidar farther than :data:`MAX_LIDAR_MOUNT_OFFSET_M` from base_link (naming the bag, the frames, the value
+        and ``--lidar-offset``).
     """
     statics = [c for c in reader.connections if c.topic == "/tf_static"]
     scans = [c for c in reader.connections if c.topic == scan_topic]
     if not statics:
-        return None
+        return None, False, []
     frame = None
     for connection, _, raw in read_messages(reader, scans):
         frame = reader.deserialize(raw, connection.msgtype).header.frame_id
         break
+    mount = None
     for connection, _, raw in read_messages(reader, statics):
-        for transform in reader.deserialize(raw, connection.msgtype).transforms:
-            if transform.child_frame_id == frame:
-                offset = float(transform.transform.translation.x)
-                if not math.isfinite(offset):
-                    raise BagError(
-                        f"{reader.paths[0]}: /tf_static: the transform {transform.header.frame_id} -> {frame}: "
-                        f"expected a finite translation x (the lidar's offset), got {offset}; give --lidar-offset"
-                    )
-                return offset
-    return None
+        transforms = reader.deserialize(raw, connection.msgtype).transforms
+        mount = next((t for t in transforms if t.child_frame_id == frame), None)
+        if mount is not None:
+            break
+    if mount is None:
+        return None, False, []
+    where = f"{bag_dir}: /tf_static: the transform {mount.header.frame_id} -> {frame}"
+    t, q = mount.transform.translation, mount.transform.rotation
+    try:
+        yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
+    except ValueError as exc:
+        raise BagError(f"{where}: expected a rotation (the lidar's orientation): {exc}") from None
+    level = (q.w * q.w + q.z * q.z - q.x * q.x - q.y * q.y) / (q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z)
+    mirrored, tilt = level < 0.0, math.acos(min(1.0, abs(level)))  # level: the cosine of the lidar's z to base's z
+    unmodelled = []
+    offset = None
+    if use_offset:
+        offset = float(t.x)
+        if not all(math.isfinite(v) for v in (t.x, t.y, t.z)):
+            raise BagError(
+                f"{where}: expected a finite translation (the lidar's offset), got x, y, z = {t.x}, {t.y}, {t.z}; "
+                "give --lidar-offset"
+            )
+        distance = math.sqrt(t.x * t.x + t.y * t.y + t.z * t.z)
+        if distance > MAX_LIDAR_MOUNT_OFFSET_M:
+            raise BagError(
+                f"{where}: expected a lidar mounted within {MAX_LIDAR_MOUNT_OFFSET_M:g} m of {mount.header.frame_id} "
+                f"(the car is 0.5 m long), got a translation of {distance:g} m (x, y, z = {t.x:g}, {t.y:g}, {t.z:g}); "
+                "fix the transform or give --lidar-offset"
+            )
+        if abs(t.y) > MOUNT_LATERAL_TOLERANCE_M:
+            unmodelled.append(f"a lateral offset y = {t.y:g} m")
+    if abs(yaw) > MOUNT_ANGLE_TOLERANCE:
+        unmodelled.append(f"a yaw of {math.degrees(yaw):.2f} deg")
+    if tilt > MOUNT_ANGLE_TOLERANCE:
+        unmodelled.append(f"a tilt of {math.degrees(tilt):.2f} deg out of the horizontal plane")
+    notes = []
+    if mirrored:
+        notes.append(
+            f"the transform {mount.header.frame_id} -> {frame} mounts the lidar upside down: its scans are mirrored "
+            "into base_link's frame (each beam's angle negated)"
+        )
+    if unmodelled:
+        forward = "" if offset is None else f" (x = {offset:g} m)"
+        notes.append(
+            f"the transform {mount.header.frame_id} -> {frame} has {' and '.join(unmodelled)}, ignored: the filter "
+            f"models only the lidar's forward offset{forward}, facing forward and level"
+        )
+    return offset, mirrored, notes
 
 
 def read_messages(reader, connections):
@@ -472,8 +543,9 @@ def _stamp_ns(header):
 class _Replay:
     """One replay: the bag's messages in time order into a Localizer, and the time series of its answers."""
 
-    def __init__(self, grid, config, seed, options):
+    def __init__(self, grid, config, seed, options, mirrored=False):
         self.options = options
+        self.mirrored = mirrored
         self.localizer = Localizer(
             grid, config, np.random.default_rng(seed_streams(seed)[1]), max_odometry_dt=options.max_odometry_dt
         )
@@ -595,8 +667,11 @@ class _Replay:
         if not self.localizer.initialized:
             self.start(stamp_ns)
         ranges = np.asarray(msg.ranges, dtype=np.float32)
+        geometry = msg.angle_min, msg.angle_increment, ranges.size, msg.angle_max
+        if self.mirrored:  # upside down: beam i points at -(angle_min + i * angle_increment) from base_link
+            geometry = -msg.angle_min, -msg.angle_increment, ranges.size, -msg.angle_max
         try:
-            angles = self.angle_cache.angles(msg.angle_min, msg.angle_increment, ranges.size, msg.angle_max)
+            angles = self.angle_cache.angles(*geometry)
         except ScanGeometryError as exc:
             self.warn(stamp_ns, "scan", f"ignored a scan: {exc}")
             return

@@ -370,3 +370,85 @@ def test_a_bag_whose_storage_is_damaged_is_an_error_naming_the_bag(recorded, tmp
     )
     assert f"racelab: error: {tmp_path / 'damaged'}: cannot " in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def _remount(translation=None, quaternion=None, mirror_scans=False):
+    """A ``_copy_bag`` change that moves the lidar's mount in /tf_static (and mirrors each scan, as a lidar mounted
+    upside down sees the world: the same beam angles, the ranges in reverse)."""
+
+    def change(topic, message):
+        if topic == "/tf_static":
+            transform = message.transforms[0].transform
+            if translation is not None:
+                transform.translation.x, transform.translation.y, transform.translation.z = translation
+            if quaternion is not None:
+                q = transform.rotation
+                q.x, q.y, q.z, q.w = quaternion
+        elif topic == "/scan" and mirror_scans:
+            message.ranges = message.ranges[::-1].copy()
+
+    return change
+
+
+def test_a_mount_beside_the_axis_or_turned_is_a_warning_in_the_events(recorded, tmp_path):
+    # Before, the mount's y and yaw were dropped without a word: only its x reached the filter.
+    scenario, bag, _ = recorded
+    yaw = np.radians(3.0)
+    turned = _remount(translation=(0.275, 0.05, 0.1), quaternion=(0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)))
+    _copy_bag(bag, tmp_path / "turned", turned)
+    out = tmp_path / "out"
+    assert main(["replay", str(tmp_path / "turned"), "--map", "basement_loop", "--out", str(out), "--quiet"]) == 0
+    warnings = json.loads((out / "events.json").read_text())["warnings"]
+    assert {
+        "t": None,
+        "source": "/tf_static",
+        "message": (
+            "the transform base_link -> laser has a lateral offset y = 0.05 m and a yaw of 3.00 deg, ignored: the "
+            "filter models only the lidar's forward offset (x = 0.275 m), facing forward and level"
+        ),
+    } in warnings
+    record = replay_bag(bag, load_map(scenario.map_path), scenario.filter.replace(lidar_offset_x=0.0))
+    assert not any(w["source"] == "/tf_static" for w in record.warnings)  # the recorder's mount: on the axis, level
+
+
+def test_a_mount_farther_than_a_car_is_an_error_before_any_work(recorded, tmp_path, capsys):
+    # Before, a 1e6 m offset from /tf_static ran, with a position RMSE of 178 km.
+    _, bag, _ = recorded
+    _copy_bag(bag, tmp_path / "far", _remount(translation=(1e6, 0.0, 0.0)))
+    out = tmp_path / "out"
+    assert main(["replay", str(tmp_path / "far"), "--map", "basement_loop", "--out", str(out)]) == EXIT_USAGE
+    assert (
+        f"racelab: error: {tmp_path / 'far'}: /tf_static: the transform base_link -> laser: expected a lidar mounted "
+        "within 2 m of base_link (the car is 0.5 m long), got a translation of 1e+06 m (x, y, z = 1e+06, 0, 0); fix "
+        "the transform or give --lidar-offset"
+    ) in capsys.readouterr().err
+    assert not out.exists()
+    arguments = ["replay", str(tmp_path / "far"), "--map", "basement_loop", "--out", str(out), "--quiet"]
+    assert main([*arguments, "--lidar-offset", "0.275"]) == EXIT_OK  # the settings' offset: the bag's is not used
+
+
+def test_a_lidar_mounted_upside_down_has_its_scans_mirrored_back(recorded, tmp_path):
+    # Before, a roll of pi was ignored: the mirrored scans were used as if upright and the car was lost.
+    scenario, bag, record = recorded
+    grid, config = load_map(scenario.map_path), scenario.filter.replace(lidar_offset_x=0.0)
+    _copy_bag(bag, tmp_path / "mirrored", _remount(mirror_scans=True))
+    upright = replay_bag(tmp_path / "mirrored", grid, config, seed=2)  # a mirrored lidar that tf calls upright
+    assert upright.metrics()["rmse_xy_m"] > 4.0 * record.metrics()["rmse_xy_m"]  # 0.17 m against 0.04 m
+    _copy_bag(bag, tmp_path / "upside_down", _remount(quaternion=(1.0, 0.0, 0.0, 0.0), mirror_scans=True))
+    replayed = replay_bag(tmp_path / "upside_down", grid, config, seed=2)
+    # The same run as the upright lidar's, up to the float32 rounding of the mirrored beams' angles.
+    assert replayed.metrics()["rmse_xy_m"] == pytest.approx(record.metrics()["rmse_xy_m"], rel=1e-5)
+    np.testing.assert_allclose(replayed.timeseries["est_x"], record.timeseries["est_x"], atol=1e-5)
+    assert [w["message"] for w in replayed.warnings if w["source"] == "/tf_static"] == [
+        "the transform base_link -> laser mounts the lidar upside down: its scans are mirrored into base_link's "
+        "frame (each beam's angle negated)"
+    ]
+    given = replay_bag(tmp_path / "upside_down", grid, scenario.filter, seed=2)  # the offset from the settings
+    np.testing.assert_array_equal(given.timeseries["est_x"], replayed.timeseries["est_x"])
+
+
+def test_a_mount_whose_rotation_is_not_finite_is_an_error_naming_the_frames(recorded, tmp_path):
+    scenario, bag, _ = recorded
+    _copy_bag(bag, tmp_path / "nan", _remount(quaternion=(0.0, 0.0, float("nan"), 1.0)))
+    with pytest.raises(BagError, match=r"nan: /tf_static: the transform base_link -> laser: expected a rotation"):
+        replay_bag(tmp_path / "nan", load_map(scenario.map_path), scenario.filter)
