@@ -25,6 +25,9 @@ traceback and retried by the next invocation; the sweep goes on. A run whose wor
 killer) is run once more on a new worker; one that loses a second worker is recorded failed. ``summary.csv`` has one
 row per run: its grid values, seed, status, lost workers (how many and why) and scalar metrics; ``sweep.json`` names
 the sweep, its base scenario and its grid keys, and says where the runs ran and on how many numba threads each.
+
+With KLD sampling on (``filter.kld_sampling``, the default), a grid value of ``filter.num_particles`` outside
+``min_particles`` and ``max_particles`` is an error before anything runs too: the filter would not run it as given.
 """
 
 from __future__ import annotations
@@ -148,6 +151,34 @@ def _value_label(value):
     return text.replace("/", "_").replace('"', "")
 
 
+PARTICLE_COUNT_KEY = "filter.num_particles"
+"""The grid key of the filter's particle count, which KLD sampling overrides outside its bounds."""
+
+
+def _check_particle_count(path, values, config):
+    """Refuse a grid point whose ``filter.num_particles`` KLD sampling would not run.
+
+    With ``kld_sampling`` on, the filter starts with ``num_particles`` clamped to ``min_particles`` and
+    ``max_particles`` and then sets the count itself, so values outside those bounds would all run alike.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the sweep file, the key, the value and the bounds, and what to set instead.
+    """
+    count = config.value("num_particles")
+    low, high = config.value("min_particles"), config.value("max_particles")
+    if not config.value("kld_sampling") or low <= count <= high:
+        return
+    clamped = min(max(count, low), high)
+    raise ScenarioError(
+        f"{path}: grid.{PARTICLE_COUNT_KEY}: expected a count within min_particles and max_particles ({low} to "
+        f"{high}) with KLD sampling on, got {count} at the grid point {values}: the filter would start at {clamped} "
+        "and let KLD sampling set the count; to sweep a fixed count set filter.kld_sampling = false in the sweep's "
+        "[set] (or its base scenario), or sweep filter.min_particles"
+    )
+
+
 def load_sweep(path):
     """Read and expand a sweep file; raises ScenarioError naming the file and key of any problem."""
     path = Path(path)
@@ -201,7 +232,9 @@ def load_sweep(path):
         table = copy.deepcopy(base)
         for key, value in values.items():
             apply_dotted(table, key, value, f"{path}: grid")
-        scenario_from_table(table, f"{path} (grid point {values})", base_path.parent, base_path.stem)
+        scenario = scenario_from_table(table, f"{path} (grid point {values})", base_path.parent, base_path.stem)
+        if PARTICLE_COUNT_KEY in values:
+            _check_particle_count(path, values, scenario.filter)
         for seed in seeds:
             run_name = f"{label}__seed={seed}" if label else f"seed={seed}"
             runs.append(RunSpec(run_name, values, seed, table, str(base_path), str(base_path.parent), base_path.stem))

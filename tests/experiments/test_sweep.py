@@ -130,3 +130,29 @@ def test_sweep_on_a_real_dask_cluster(sweep_file, tmp_path):
         lines = (tmp_path / "dask" / "runs" / spec.name / "timeseries.csv").read_text().splitlines()
         distances.append(float(lines[-1].split(",")[1]))
     assert distances[1] > distances[0]
+
+
+def test_a_particle_count_that_kld_sampling_overrides_is_refused(sweep_file):
+    # Before, [100, 150] with KLD sampling on (the default) ran 200 particles in both: the sweep swept nothing.
+    kld_on = '[set]\n"filter.kld_sampling" = true\n'
+    path = sweep_file('"filter.num_particles" = [200, 100, 150]', extra=kld_on)
+    with pytest.raises(ScenarioError) as error:
+        load_sweep(path)
+    assert str(error.value) == (
+        f"{path}: grid.filter.num_particles: expected a count within min_particles and max_particles (200 to 5000) "
+        "with KLD sampling on, got 100 at the grid point {'filter.num_particles': 100}: the filter would start at "
+        "200 and let KLD sampling set the count; to sweep a fixed count set filter.kld_sampling = false in the "
+        "sweep's [set] (or its base scenario), or sweep filter.min_particles"
+    )
+    with pytest.raises(ScenarioError, match=r"got 6000 .* would start at 5000"):
+        load_sweep(sweep_file('"filter.num_particles" = [6000]', extra=kld_on))
+
+
+def test_a_particle_count_within_the_kld_bounds_or_without_kld_sampling_is_swept(sweep_file):
+    without = load_sweep(sweep_file('"filter.num_particles" = [100, 150]'))  # the base has kld_sampling = false
+    assert [r.scenario().filter.num_particles for r in without.runs] == [100, 100, 150, 150]
+    lowered = '[set]\n"filter.kld_sampling" = true\n"filter.min_particles" = 50\n'
+    within = load_sweep(sweep_file('"filter.num_particles" = [100, 150]', extra=lowered))
+    assert [r.scenario().filter.num_particles for r in within.runs] == [100, 100, 150, 150]
+    both = '"filter.num_particles" = [100]\n"filter.min_particles" = [50, 100]'
+    assert len(load_sweep(sweep_file(both, extra='[set]\n"filter.kld_sampling" = true\n')).runs) == 4
