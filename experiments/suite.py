@@ -318,6 +318,24 @@ def _number(value):
     return float(value) if isinstance(value, (int, float)) else math.nan
 
 
+def _failure_error(folder):
+    """The last line of the traceback in a failed run's ``failed.json`` ("" if it has none).
+
+    A ``failed.json`` that does not read (damaged since it was written: not JSON, not an object with a traceback
+    string) gives an error naming it instead, worded as a :class:`~experiments.results.RunFileError`; the run stays
+    failed, and is run again next time as every failed run is.
+    """
+    path = Path(folder) / FAILED_FILE
+    try:
+        failure = json.loads(path.read_text())
+        if not (isinstance(failure, dict) and isinstance(failure.get("traceback", ""), str)):
+            raise ValueError(f"expected a JSON object with a traceback string, got {json.dumps(failure)[:80]}")
+    except (OSError, ValueError) as exc:
+        return f"{path}: does not read as the file a run writes: {exc}"
+    text = failure.get("traceback", "").strip()
+    return text.splitlines()[-1] if text else ""
+
+
 def run_rows(cases, runs_dir):
     """One row per run: case, kind, seed, status, folder, source, the error of a failed run, the workers it lost
     (``lost_workers``, ``lost_reason``: see :func:`experiments.pool.lost_workers`) and the scalar metrics."""
@@ -331,8 +349,7 @@ def run_rows(cases, runs_dir):
             row = {"case": case.name, "kind": case.kind, "seed": task.seed, "status": status, "run": task.name}
             row["source"] = case.source
             if status == FAILED:
-                text = json.loads((folder / FAILED_FILE).read_text()).get("traceback", "").strip()
-                row["error"] = text.splitlines()[-1] if text else ""
+                row["error"] = _failure_error(folder)
             lost = lost_workers(folder)
             row.update(lost_workers=len(lost), lost_reason=lost[-1].get("reason") if lost else None)
             if status in (DONE, STALE):

@@ -184,3 +184,29 @@ def test_csv_text_reads_back(tmp_path):
     read = list(csv.DictReader(io.StringIO(suite_csv(rows, entries))))
     assert [row["seed"] for row in read] == ["0", "mean", "worst"]
     assert read[1]["rmse_xy_m"] == "0.1" and read[1]["lost_pct"] == ""
+
+
+@pytest.mark.parametrize(
+    ("damage", "why"),
+    [
+        ("{not json", "Expecting property name"),
+        ("[1, 2]", "expected a JSON object with a traceback string, got [1, 2]"),
+        ('{"traceback": 5}', 'expected a JSON object with a traceback string, got {"traceback": 5}'),
+    ],
+)
+def test_a_damaged_failed_json_is_a_failed_run_named_in_its_error(tmp_path, scenario_file, damage, why):
+    # Before, writing the tables (also in the finally after a Ctrl-C) crashed on json's error or an AttributeError.
+    from experiments.suite import plan_suite, run_suite, write_suite
+
+    typo = scenario_file(tmp_path, "typo", 0.5, "")
+    typo.write_text(typo.read_text().replace("[driver]", "wheels = 3\n[driver]"))
+    out = tmp_path / "suite"
+    cases = plan_suite([typo], [], (0,), out, say=lambda line: None)
+    run_suite(cases, out, say=lambda line: None)
+    failed = out / "runs" / "typo__seed=0" / "failed.json"
+    failed.write_text(damage)
+    (run,) = write_suite(cases, out)["runs"]
+    assert run["status"] == "failed"
+    assert run["error"].startswith(f"{failed}: does not read as the file a run writes: ") and why in run["error"]
+    (run,) = run_suite(cases, out, say=lambda line: None)["runs"]  # a failed run is run again: its file reads anew
+    assert run["status"] == "failed" and "wheels" in run["error"]
