@@ -33,8 +33,9 @@ floored at 0, each scan's counted for the distance the estimate moved since the 
 ``lost_evidence_max_step``), and flags the pose lost once the sum passes ``lost_evidence``. Counted over the
 distance rather than the scans, a car standing against a wall after a crash, whose one view fits poorly, adds no
 evidence, while one driving through a look-alike place does (:attr:`LostDetector.lost_on_evidence`; the filter then
-searches the whole map at once). Off by default (``lost_evidence = 0``): a crash lowers the health as a look-alike
-place does, and the estimate's jitter against the wall counts as travel (the README's "Choosing the defaults").
+searches the whole map at once). A crash lowers the health as a look-alike place does; while the estimate slid
+along the wall the car was pinned against, that counted as travel and the sum sent it across the map, which the
+scan matching's carry now prevents (the README's "Choosing the defaults").
 """
 
 from __future__ import annotations
@@ -110,11 +111,10 @@ class HealthConfig:
     )
 
     lost_evidence: float = setting(
-        0.0,
+        0.1,
         "the pose is also flagged lost, and searched for over the whole map, when the health's shortfall below the "
         "baseline beyond lost_evidence_drift, counted over the distance the estimate travels, adds up to this: a "
-        "look-alike place keeps the health a little low wherever the car drives (0: off, the default; 0.1 finds a "
-        "room's mirror image within 1.5 s, but made false jumps after crashes on drives no default was chosen on)",
+        "look-alike place keeps the health a little low wherever the car drives (0: off)",
         "m",
         minimum=0.0,
     )
