@@ -159,6 +159,12 @@ def run_node(
         spin(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 0
+    except RuntimeError:
+        if rclpy.ok():
+            raise
+        # Ctrl-C shut the context down while a callback was still publishing, and rclpy raised its RCLError
+        # ("publisher's context is invalid"): the same normal end.
+        status = 0
     except ParameterError as exc:
         rclpy.logging.get_logger(node_name).fatal(str(exc))
         status = 1

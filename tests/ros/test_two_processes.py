@@ -85,3 +85,30 @@ def test_a_params_file_the_node_refuses_stops_the_process_with_an_error_naming_i
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 1, output
     assert message.format(path=path) in output and "Traceback" not in output, output
+
+
+SHUT_DOWN_WHILE_PUBLISHING = """
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float32
+from localization.ros.lifecycle import run_node
+
+def make_node(global_params_files):
+    return Node("shutdown_race")
+
+def spin(node, executor):
+    publisher = node.create_publisher(Float32, "race", 1)
+    rclpy.try_shutdown()  # what Ctrl-C does while a callback runs
+    publisher.publish(Float32(data=1.0))
+
+raise SystemExit(run_node(make_node, "shutdown_race", ["race"], spin=spin))
+"""
+
+
+def test_a_shutdown_that_catches_a_callback_publishing_is_a_normal_end():
+    # Ctrl-C during a scan's callback left the node's process with RCLError's traceback and status 1.
+    done = subprocess.run(
+        [sys.executable, "-c", SHUT_DOWN_WHILE_PUBLISHING], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr
