@@ -51,7 +51,6 @@ from localization.motion_model import AnyMotionModel, motion_model_from_config
 from localization.pose_estimate import PoseEstimate
 from localization.resampling import RESAMPLERS, effective_sample_size
 from localization.rival_poses import RivalPoses
-from localization.sensor_model import SensorConfig
 from localization.sensor_models import AnySensorModel, sensor_model_from_config
 from localization.wall_contact import stop_at_walls
 
@@ -163,12 +162,6 @@ def _logsumexp(values: np.ndarray) -> float:
     if not np.isfinite(peak):
         return peak
     return peak + np.log(np.sum(np.exp(values - peak)))
-
-
-def _count_returns(ranges: np.ndarray, sensor: SensorConfig) -> int:
-    """How many of the ``ranges`` ``(B,)`` (lidar metres) are returns: finite, at least ``range_min``, short of
-    ``max_range``."""
-    return int(np.count_nonzero((ranges >= sensor.range_min) & (ranges < sensor.max_range)))
 
 
 class ParticleFilter:
@@ -454,12 +447,17 @@ class ParticleFilter:
                 stamp_s = (self._last_scan_s or 0.0) + NOMINAL_SCAN_PERIOD_S
             beam_ranges = ranges[beams]
             tracking = not (self.lost or self._searching)
-            if tracking and _count_returns(beam_ranges, self.config.sensor) < self.config.min_scan_returns:
+            if tracking and self._count_returns(beam_ranges) < self.config.min_scan_returns:
                 return
             log_likelihood = self.sensor_model.log_likelihood(
                 self._particles, beam_ranges, beam_angles, skip_beams=tracking
             )
             self._weigh(log_likelihood, beams.size, beam_ranges, beam_angles, float(stamp_s))
+
+    def _count_returns(self, ranges: np.ndarray) -> int:
+        """How many of the ``ranges`` ``(B,)`` (lidar metres) are returns: readings short of ``max_range``."""
+        returns = self.sensor_model.valid_ranges(ranges) & (ranges < self.config.sensor.max_range)
+        return int(np.count_nonzero(returns))
 
     def beams_for(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The scored beams' indices into a scan and their angles (read-only), computed once per scan geometry.
