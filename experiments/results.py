@@ -307,23 +307,24 @@ def load_run(path):
         raise FileNotFoundError(f"{path}: not a finished run: {METRICS_FILE} does not read (empty or not JSON)")
     particles_file = path / "particles.npz"
     if particles_file.is_file():
-        times, particles = _read_run_file(particles_file, _read_particles)
+        times, particles = read_run_file(particles_file, _read_particles)
     else:
         times, particles = np.zeros(0), np.zeros((0, 0, 3), dtype=np.float32)
     return RunResult(
         path=path,
-        timeseries=_read_run_file(path / "timeseries.csv", _read_timeseries),
+        timeseries=read_run_file(path / "timeseries.csv", _read_timeseries),
         metrics=metrics,
-        events=_read_run_file(path / "events.json", lambda file: json.loads(file.read_text())),
+        events=read_run_file(path / "events.json", lambda file: json.loads(file.read_text())),
         particle_times=times,
         particles=particles,
-        manifest=_read_run_file(path / "manifest.json", lambda file: json.loads(file.read_text())),
+        manifest=read_run_file(path / "manifest.json", lambda file: json.loads(file.read_text())),
         settings=read_toml(path / "scenario.resolved.toml") if (path / "scenario.resolved.toml").is_file() else {},
     )
 
 
-def _read_run_file(file, read):
-    """``read(file)``; a file that does not read is a :class:`RunFileError` naming it."""
+def read_run_file(file, read):
+    """``read(file)`` for a file a run writes; one that does not read (``read`` raises) is a :class:`RunFileError`
+    naming it."""
     try:
         return read(file)
     except Exception as exc:  # numpy, zipfile and json each raise their own types for a damaged file

@@ -43,6 +43,7 @@ from experiments.results import (
     RunFileError,
     dumps_json,
     git_state,
+    read_run_file,
     utc_stamp,
     write_atomically,
 )
@@ -322,18 +323,21 @@ def _failure_error(folder):
     """The last line of the traceback in a failed run's ``failed.json`` ("" if it has none).
 
     A ``failed.json`` that does not read (damaged since it was written: not JSON, not an object with a traceback
-    string) gives an error naming it instead, worded as a :class:`~experiments.results.RunFileError`; the run stays
+    string) gives the :class:`~experiments.results.RunFileError` naming it instead; the run stays
     failed, and is run again next time as every failed run is.
     """
-    path = Path(folder) / FAILED_FILE
     try:
-        failure = json.loads(path.read_text())
-        if not (isinstance(failure, dict) and isinstance(failure.get("traceback", ""), str)):
-            raise ValueError(f"expected a JSON object with a traceback string, got {json.dumps(failure)[:80]}")
-    except (OSError, ValueError) as exc:
-        return f"{path}: does not read as the file a run writes: {exc}"
-    text = failure.get("traceback", "").strip()
+        text = read_run_file(Path(folder) / FAILED_FILE, _read_traceback).strip()
+    except RunFileError as exc:
+        return str(exc)
     return text.splitlines()[-1] if text else ""
+
+
+def _read_traceback(path):
+    failure = json.loads(path.read_text())
+    if not (isinstance(failure, dict) and isinstance(failure.get("traceback", ""), str)):
+        raise ValueError(f"expected a JSON object with a traceback string, got {json.dumps(failure)[:80]}")
+    return failure.get("traceback", "")
 
 
 def run_rows(cases, runs_dir):
