@@ -141,6 +141,15 @@ class FilterConfig:
         "evidence",
         minimum=1,
     )
+    recovery_confirm_s: float = setting(
+        2.0,
+        "health recovery: once a search over the whole map has found a pose, guesses over free space go on "
+        "replacing recovery_rate of the particles per second for this long, at the particle count tracking keeps, so "
+        "that a look-alike place the search settled on gives way to a pose that fits the scans better (0: the search "
+        "ends when the pose is found)",
+        "s",
+        minimum=0.0,
+    )
     recovery_watch_candidates: int = setting(
         0,
         "health recovery: while the pose is not flagged lost, this many new poses over free space are scored on "

@@ -15,7 +15,9 @@ the pose is lost (:class:`~localization.health.LostDetector`). Recovery (``recov
   free space fits the scan better than every particle by ``recovery_margin`` per beam, and until the pose is found,
   ``recovery_rate`` of the particles per second are replaced at resampling: drawn around the estimate
   (``recovery_local_std``) for the first ``recovery_local_s`` seconds, then over free space, each the pick by
-  likelihood on the scan of ``recovery_candidates`` uniform poses;
+  likelihood on the scan of ``recovery_candidates`` uniform poses. A search that went over the whole map goes on
+  for ``recovery_confirm_s`` after the pose is found, at the particle count tracking keeps: the place it settled on
+  may be a look-alike of the car's;
 - ``"augmented"``: augmented MCL (Probabilistic Robotics table 8.3) on the per-beam scan likelihood: particles are
   drawn over free space when its fast average falls below its slow one;
 - ``"off"``.
@@ -234,6 +236,8 @@ class ParticleFilter:
         self._searching_elsewhere = False
         self._rivals = RivalPoses()
         self._elsewhere_scans = 0  # lost scans in a row on which a candidate beat the particles by recovery_margin
+        self._searched_map = False  # the search of the pose now lost has guessed over the whole map
+        self._confirm_until_s = -math.inf  # until then the pose just found is confirmed by guesses over the map
         self._last_estimate: np.ndarray | None = None  # at the previous scan: the distance travelled between scans
         # Weights for the estimate when they differ from _weights (after an injection).
         self._belief: np.ndarray | None = None
@@ -350,6 +354,8 @@ class ParticleFilter:
         self._searching = self._searching_elsewhere = False
         self._rivals.clear()
         self._elsewhere_scans = 0
+        self._searched_map = False
+        self._confirm_until_s = -math.inf
         self._last_estimate = None
 
     def predict(self, odometry: Any, every: int = 1, others: Any = None) -> None:
@@ -510,6 +516,9 @@ class ParticleFilter:
             self._detector.flag_lost()
             lost = self._searching = self._searching_elsewhere = True
         if not lost:
+            if self._searched_map:
+                self._confirm_until_s = stamp_s + self.config.recovery_confirm_s
+            self._searched_map = False
             self._lost_since_s = None
             self._searching = self._searching_elsewhere = False
             self._elsewhere_scans = 0
@@ -526,12 +535,14 @@ class ParticleFilter:
         )
         lost_for_s = 0.0 if self._lost_since_s is None else stamp_s - self._lost_since_s
         recovery = self.config.recovery
-        local = False
+        local = confirming = False
         if recovery == "augmented":
             inject = self._injection_probability(log_prior, log_likelihood, beam_count)
-        elif recovery == "health" and self._searching:
+        elif recovery == "health" and (self._searching or stamp_s < self._confirm_until_s):
             inject = -math.expm1(-self.config.recovery_rate * dt)
-            local = not self._searching_elsewhere and lost_for_s < self.config.recovery_local_s
+            confirming = not self._searching
+            local = self._searching and not self._searching_elsewhere and lost_for_s < self.config.recovery_local_s
+            self._searched_map = self._searching and (self._searched_map or not local)
         else:
             inject = 0.0
         resampling = self.config.resampling
@@ -539,7 +550,7 @@ class ParticleFilter:
             effective_sample_size(posterior) < resampling.ess_threshold * n
         )
         if wants_resample or inject > 0:
-            self._resample_particles(inject, estimate if local else None, ranges, angles)
+            self._resample_particles(inject, estimate if local else None, ranges, angles, confirming)
 
     def _injection_probability(self, log_prior: np.ndarray, log_likelihood: np.ndarray, beam_count: int) -> float:
         """Augmented MCL on the per-beam likelihood, so that the rates do not depend on the number of beams."""
@@ -554,23 +565,38 @@ class ParticleFilter:
         return max(0.0, 1.0 - float(np.exp(self._log_w_fast - self._log_w_slow)))
 
     def _resample_particles(
-        self, inject_probability: float, near: np.ndarray | None, ranges: np.ndarray, angles: np.ndarray
+        self,
+        inject_probability: float,
+        near: np.ndarray | None,
+        ranges: np.ndarray,
+        angles: np.ndarray,
+        confirming: bool = False,
     ) -> None:
         """Resample, each new particle being a random guess with probability ``inject_probability`` (around
         ``near`` with ``recovery_local_std`` if given, else over free space: :meth:`_global_guesses` on the scan
         ``ranges`` (m) at beam ``angles`` (rad)) and a draw from the weights otherwise.
 
         With ``kld_sampling`` on, a filter that searches the whole map (guesses over free space) keeps
-        ``max_particles``; otherwise the guesses are interleaved with the draws before KLD sampling counts the
-        bins, as nav2 amcl does, and the count falls back once the cloud is tight again.
+        ``max_particles``; one ``confirming`` a pose it has found draws the count KLD keeps for the cloud and puts
+        the guesses in place of some of its particles. Otherwise the guesses are interleaved with the draws before
+        KLD sampling counts the bins, as nav2 amcl does, and the count falls back once the cloud is tight again.
         """
         kld = self.config.kld
-        if kld.kld_sampling and inject_probability == 0 and self.config.resampling.resampler == "systematic":
+        systematic_kld = kld.kld_sampling and self.config.resampling.resampler == "systematic"
+        if systematic_kld and (inject_probability == 0 or confirming):
             # Tracking, the common case: draw only the particles KLD keeps, not max_particles of them.
             kept = kld_systematic_resample(self._weights, self._particles, self.rng, kld)
-            self._resampled(np.take(self._particles, kept, axis=0), injected=0, guessed=None)
+            particles = np.take(self._particles, kept, axis=0)
+            guessed = None
+            injected = 0
+            if inject_probability > 0:
+                guessed = self.rng.random(len(particles)) < inject_probability
+                injected = int(np.count_nonzero(guessed))
+                if injected:
+                    particles[guessed] = self._global_guesses(injected, ranges, angles)
+            self._resampled(particles, injected, guessed)
             return
-        searching = kld.kld_sampling and inject_probability > 0 and near is None
+        searching = kld.kld_sampling and inject_probability > 0 and near is None and not confirming
         count = kld.max_particles if kld.kld_sampling else self.num_particles
         particles = np.take(self._particles, self._resample(self._weights, self.rng, count), axis=0)
         guessed = self.rng.random(count) < inject_probability if inject_probability > 0 else np.zeros(count, bool)

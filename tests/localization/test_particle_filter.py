@@ -144,6 +144,35 @@ def test_recovery_relocalises_after_a_kidnapping_and_without_it_the_filter_stays
     assert kidnapped_run(room, room_sensor, recovery="health", seed=seed)[-20:].max() < 0.3
 
 
+@pytest.mark.parametrize("confirm_s", [0.0, 1.0, 2.0])
+def test_a_search_over_the_map_goes_on_for_recovery_confirm_s_after_the_pose_is_found(room, room_sensor, confirm_s):
+    rng = np.random.default_rng(41)
+    scanner = range_method(room, "exact")
+    before = trajectory([1.0, 1.0, 0.0], 0.5, np.zeros(40))
+    after = trajectory([6.0, 1.5, 2.0], 0.0, np.zeros(200))  # carried 5 m away, standing
+    pf = ParticleFilter(
+        room, 200, rng=np.random.default_rng(42), sensor_model=room_sensor, recovery_confirm_s=confirm_s
+    )
+    pf.initialize(before[0])
+    drive(pf, scanner, before, rng)
+    lost, injected, counts, errors = [], [], [], []
+    for previous, pose in itertools.pairwise(after):
+        errors.append(position_errors(drive(pf, scanner, np.array([previous, pose]), rng), np.array([previous, pose])))
+        lost.append(pf.lost)
+        injected.append(pf.last_injected)
+        counts.append(pf.num_particles)
+    found = int(np.flatnonzero(lost)[-1]) + 1
+    assert 10 < found < 100  # searched near the estimate for recovery_local_s (40 scans), then over the map
+    confirming = round(confirm_s / 0.025)  # scans at the nominal 40 Hz
+    # The guesses go on replacing recovery_rate (10/s) of the particles, 22 % a scan, at KLD's count for the cloud
+    # found (its minimum, 200, here), not at the search's max_particles.
+    assert all(30 <= n <= 60 for n in injected[found : found + confirming])
+    # Then they stop (one scan later when the stamps, sums of 0.025 s, fall a rounding error short of the end).
+    assert not any(injected[found + confirming + 1 :])
+    assert max(counts[found:]) == 200
+    assert np.concatenate(errors[found:]).max() < 0.1  # unweighed guesses stay out of the estimate
+
+
 def test_heading_estimate_across_the_seam():
     grid = box_room(6.0)
     pf = ParticleFilter(grid, 4000, rng=np.random.default_rng(61))
