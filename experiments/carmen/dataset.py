@@ -66,7 +66,7 @@ import numpy as np
 
 from experiments.carmen.clock import NANOSECONDS
 from experiments.carmen.log import FRONT_LASERS, CarmenFormatError, CarmenLog, LaserMessage, Odometry, Param
-from experiments.carmen.mapping import build_map, endpoints_near_occupied, save_map_server, scan_beams
+from experiments.carmen.mapping import build_map, endpoints_near_occupied, robot_path, save_map_server, scan_beams
 from experiments.carmen.odometry import rebuild_odometry
 
 DEFAULT_RESOLUTION_M = 0.05
@@ -209,13 +209,13 @@ def import_carmen(
     beams = (
         returns if clear_no_return_m == 0 else scan_beams(laser_poses, ranges, angles, max_ranges, clear_no_return_m)
     )
-    grid = build_map(beams, resolution).grid(name=str(map_yaml))
+    robot = np.array([s.robot_pose for s in scans])
+    grid = build_map(beams, resolution, robot_path(robot, laser_poses)).grid(name=str(map_yaml))
 
     out_dir.mkdir(parents=True, exist_ok=True)
     save_map_server(grid, map_yaml)
     _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress)
 
-    robot = np.array([s.robot_pose for s in scans])
     readings = np.concatenate(ranges)
     clock = odometry.clock
     duration_s = float(odometry.stamps_ns[-1] - odometry.stamps_ns[0]) / NANOSECONDS

@@ -7,6 +7,18 @@ those of an Amanatides-Woo traversal from the laser to the return, in a numba ke
 the laser's maximum range) can clear cells up to a given distance, ending in a free cell, or be left out
 (:mod:`experiments.carmen.dataset` says which, and why).
 
+The cells the robot drove through are free, whatever the beams say: the robot was there. They are those within
+:data:`ROBOT_HALF_WIDTH_M` of the segment from the robot to its laser at each scan, and of the segments joining
+consecutive scans' robot positions and consecutive laser positions no longer than :data:`MAX_PATH_STEP_M`. Beams
+alone leave a lane of unknown cells ahead of a forward-looking laser in a hallway longer than its range: the beams
+that would cross it have no return, and the few that do, within a metre or two of the laser, are a degree apart.
+With unknown cells blocking rays and particles (the filter's default), that lane stops the particles that follow the
+robot. A 180-degree laser of 10 m range at 5 Hz (181 readings), driven at 2 m/s down the 2.2 m hallways of
+``basement_loop``, left the robot's base in an unknown cell at 245 of 2,400 true poses, and the replay lost the pose
+for good (14.7 m RMSE, lost 62 % of the time); with the driven cells free, at none after the first scan, and
+0.066 m RMSE, none of it lost (0.074 m on the map the simulator drove in). The Intel and ACES maps do not change:
+their 80 m lasers see the hallways' ends.
+
 A cell is occupied when its probability is above 0.65 and free below 0.196: map_server's default
 ``occupied_thresh`` and ``free_thresh``, so that the trinary image (occupied 0, free 254, unknown 205) says what
 map_server would read from an image of the probabilities themselves. The grid covers every beam's end and the
@@ -31,6 +43,15 @@ LOG_ODDS_MISS = math.log(0.4 / 0.6)
 OCCUPIED_THRESH, FREE_THRESH = 0.65, 0.196
 PIXEL_OCCUPIED, PIXEL_FREE, PIXEL_UNKNOWN = 0, 254, 205
 MAP_MARGIN_M = 1.0
+ROBOT_HALF_WIDTH_M = 0.15
+"""Half the width of the lane the robot drove, m: the narrowest robots that log a 2D laser (a 1/10-scale racecar,
+0.3 m wide; a Pioneer is 0.38 m, a B21 0.52 m) fill it, so the lane holds no wall where a pose is right. Along the path
+alone, particles 5 cm beside the path stood in unknown cells at up to 101 of the poses above."""
+MAX_PATH_STEP_M = 1.0
+"""Longest step between two scans' positions taken as driven straight through, m. A chord of a path that turns by
+up to 90 degrees strays from it by at most ``0.21`` times its length (``L / 2 * tan(22.5 deg)``), 0.21 m for 1 m:
+within the body of a robot that carries a laser. Longer steps (the ACES log's scans are up to 38 s apart) are left
+out, as they may cut a corner through a wall."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,6 +101,32 @@ def scan_beams(laser_poses, ranges, angles, max_ranges, clear_no_return_m):
     return Beams(np.concatenate(starts), np.concatenate(ends), np.concatenate(hits))
 
 
+def robot_path(robot_poses, laser_poses, max_step_m=MAX_PATH_STEP_M):
+    """The segments the robot drove along between its scans, as beams without a return.
+
+    Parameters
+    ----------
+    robot_poses, laser_poses : ndarray, shape (S, 3)
+        World poses of the robot and of its laser at each scan, in order, m and rad.
+    max_step_m : float
+        Longest step between consecutive scans joined by a segment, m.
+
+    Returns
+    -------
+    Beams
+        Each scan's robot-to-laser segment, then the steps of at most ``max_step_m`` from one scan's robot (and
+        laser) position to the next one's; ``hits`` all False.
+    """
+    robot, laser = np.asarray(robot_poses)[:, :2], np.asarray(laser_poses)[:, :2]
+    starts, ends = [robot], [laser]
+    for points in (robot, laser):
+        short = np.hypot(*np.diff(points, axis=0).T) <= max_step_m
+        starts.append(points[:-1][short])
+        ends.append(points[1:][short])
+    starts, ends = np.concatenate(starts), np.concatenate(ends)
+    return Beams(starts, ends, np.zeros(len(starts), dtype=bool))
+
+
 @numba.njit(cache=True)
 def _integrate_beams(log_odds, starts, ends, hits, hit_update, miss_update):
     """Add each beam's log-odds updates to ``log_odds`` ``(H, W)``; points in grid units (cells), ``(M, 2)``."""
@@ -114,37 +161,60 @@ def _integrate_beams(log_odds, starts, ends, hits, hit_update, miss_update):
 
 @dataclass(frozen=True, eq=False)
 class LogOddsMap:
-    """A log-odds occupancy grid: ``log_odds`` ``(H, W)``, row 0 at ``origin`` (x, y) of cell (0, 0)'s corner."""
+    """A log-odds occupancy grid: ``log_odds`` ``(H, W)``, row 0 at ``origin`` (x, y) of cell (0, 0)'s corner, and
+    the cells the robot drove through, ``driven`` ``(H, W)`` bool."""
 
     log_odds: np.ndarray
+    driven: np.ndarray
     resolution: float
     origin: tuple[float, float]
 
     def grid(self, name="<map>"):
-        """The trinary :class:`~localization.map.OccupancyGrid` (thresholds in the module docstring)."""
+        """The trinary :class:`~localization.map.OccupancyGrid` (thresholds in the module docstring; driven cells
+        free)."""
         probability = 1.0 - 1.0 / (1.0 + np.exp(self.log_odds))
-        occupied = probability > OCCUPIED_THRESH
-        return OccupancyGrid(
-            occupied, occupied | (probability < FREE_THRESH), self.resolution, [*self.origin, 0.0], name=name
-        )
+        occupied = (probability > OCCUPIED_THRESH) & ~self.driven
+        known = occupied | (probability < FREE_THRESH) | self.driven
+        return OccupancyGrid(occupied, known, self.resolution, [*self.origin, 0.0], name=name)
 
 
-def build_map(beams, resolution):
+def build_map(beams, resolution, path=None):
     """Map ``beams`` at ``resolution`` metres per cell.
+
+    Parameters
+    ----------
+    beams : Beams
+    resolution : float
+        Metres per cell.
+    path : Beams, optional
+        The segments the robot drove along (:func:`robot_path`): the cells they cross are free.
 
     Returns
     -------
     LogOddsMap
-        Covering every beam's start and end with :data:`MAP_MARGIN_M` around.
+        Covering every beam's and path segment's start and end with :data:`MAP_MARGIN_M` around.
     """
-    points = np.concatenate([beams.starts, beams.ends])
+    path = Beams(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool)) if path is None else path
+    points = np.concatenate([beams.starts, beams.ends, path.starts, path.ends])
     low = np.floor((points.min(axis=0) - MAP_MARGIN_M) / resolution) * resolution
     cells = np.ceil((points.max(axis=0) + MAP_MARGIN_M - low) / resolution).astype(np.int64)
     log_odds = np.zeros((cells[1], cells[0]), dtype=np.float64)
-    starts = (beams.starts - low) / resolution
-    ends = (beams.ends - low) / resolution
-    _integrate_beams(log_odds, starts, ends, beams.hits, LOG_ODDS_HIT, LOG_ODDS_MISS)
-    return LogOddsMap(log_odds, float(resolution), (round(float(low[0]), 9), round(float(low[1]), 9)))
+    _integrate_beams(
+        log_odds,
+        (beams.starts - low) / resolution,
+        (beams.ends - low) / resolution,
+        beams.hits,
+        LOG_ODDS_HIT,
+        LOG_ODDS_MISS,
+    )
+    crossed = np.zeros_like(log_odds)
+    _integrate_beams(crossed, (path.starts - low) / resolution, (path.ends - low) / resolution, path.hits, 1.0, 1.0)
+    radius = round(ROBOT_HALF_WIDTH_M / resolution)
+    offsets = np.arange(-radius, radius + 1)
+    disc = np.hypot(*np.meshgrid(offsets, offsets)) <= radius
+    driven = ndimage.binary_dilation(crossed > 0.0, structure=disc)
+    origin = (round(float(low[0]), 9), round(float(low[1]), 9))
+    return LogOddsMap(log_odds, driven, float(resolution), origin)
 
 
 def endpoints_near_occupied(grid, points):

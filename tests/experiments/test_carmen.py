@@ -14,6 +14,7 @@ from experiments.bags import replay_bag
 from experiments.carmen import CarmenFormatError, import_carmen
 from experiments.carmen.clock import monotonic_clock
 from experiments.carmen.log import CarmenLog, LaserMessage, Odometry
+from experiments.carmen.mapping import Beams, build_map, robot_path
 from experiments.carmen.odometry import rebuild_odometry
 from experiments.cli import EXIT_OK, EXIT_USAGE, main
 from experiments.metrics import path_length
@@ -263,6 +264,29 @@ def test_the_map_of_a_room_has_its_walls_and_free_space(tmp_path):
     assert summary.endpoints_near_occupied > 0.99
     assert summary.max_range_m == NO_RETURN and "saturation" in summary.max_range_source
     assert summary.no_return_fraction == pytest.approx(8 / 180)
+
+
+def test_the_cells_the_robot_drove_through_are_free_whatever_the_beams_say():
+    # Three scans along y = 0.125 (a row of cell centres), the laser 0.3 m ahead: 0.8 m from the first to the second
+    # (joined), 2.1 m from the second to the third (not joined: it could cut a corner).
+    robot = np.array([[0.125, 0.125, 0.0], [0.925, 0.125, 0.0], [3.025, 0.125, 0.0]])
+    laser = compose(robot, np.array([0.3, 0.0, 0.0]))
+    path = robot_path(robot, laser)
+    np.testing.assert_allclose(path.starts[:, 0], [0.125, 0.925, 3.025, 0.125, 0.425])
+    np.testing.assert_allclose(path.ends[:, 0], [0.425, 1.225, 3.325, 0.925, 1.225])
+    assert not path.hits.any() and np.all(path.starts[:, 1] == 0.125) and np.all(path.ends[:, 1] == 0.125)
+    # One return (a person crossing, a stray reading) in the lane the robot drove down, seen from 2 m beside it.
+    stray = Beams(np.array([[0.675, 2.125]]), np.array([[0.675, 0.125]]), np.array([True]))
+    beams_only = build_map(stray, 0.05).grid()
+    col, row = beams_only.world_to_cell([0.675, 0.125])
+    assert beams_only.occupied[row, col]  # one hit in an otherwise unseen cell: occupied, on the robot's path
+    grid = build_map(stray, 0.05, path).grid()
+    # Free: the lane from the first robot position to the second laser position, 3 cells (0.15 m) to either side.
+    lane = np.array([[x, y] for x in np.arange(0.125, 1.23, 0.05) for y in 0.125 + np.array([-0.15, 0.0, 0.15])])
+    assert grid.is_free(lane).all() and grid.is_free(np.array([[3.025, 0.125], [3.325, 0.275]])).all()
+    for point in ([0.425, 0.325], [0.425, -0.075], [2.025, 0.125]):  # 4 cells beside it; between scans 2 and 3
+        col, row = grid.world_to_cell(point)
+        assert not grid.known[row, col], point
 
 
 def test_the_bag_replays_with_the_filter_following_the_reference(tmp_path):
