@@ -19,12 +19,16 @@ message                          fields between the name and the three trailing 
 ===============================  ===================================================================================
 
 Poses are metres and radians (headings are wrapped to ``[-pi, pi)`` here: the logs hold some above pi); ranges are
-metres. The old ``FLASER`` / ``RLASER`` lines carry no beam geometry: CARMEN's reader puts the first beam at -90
-degrees and guesses the angular step from the number of readings (``carmen_laser_guess_angle_increment``): 1 degree
-for 180 or 181 readings (so 180 readings span -90 to +89 degrees, "last beam ignored"), 0.5 degree for 360 or 361,
-0.25 degree for 400 or 401, and pi / (n - 1) otherwise; this reader does the same. They carry no maximum range
-either (:attr:`LaserMessage.max_range` is None; :mod:`experiments.carmen.dataset` settles it). The new
-``ROBOTLASER`` lines give their start angle, angular resolution and maximum range.
+metres. The old ``FLASER`` / ``RLASER`` lines carry no beam geometry. Their number of readings tells the SICK LMS's
+mode, as CARMEN's laser driver configures it (``set_laser_config_structure``): 181 or 361 readings span 180 degrees
+from -90 degrees at 1 or 0.5 degree, 101, 201 or 401 readings span 100 degrees from -50 degrees at 1, 0.5 or 0.25
+degree, and one reading fewer leaves the last beam out (180 readings span -90 to +89 degrees). Other counts are
+taken as 180 degrees from -90 degrees, ``pi / (n - 1)`` apart. CARMEN's reader (``carmen_laser_guess_angle_increment``)
+guesses the same steps but puts the first beam at -90 degrees whatever the count, although it takes 400 and 401
+readings to span 100 degrees (``carmen_laser_guess_fov``): that would turn a 100-degree scan 40 degrees to the
+right. These lines carry no maximum range either (:attr:`LaserMessage.max_range` is None;
+:mod:`experiments.carmen.dataset` settles it). The new ``ROBOTLASER`` lines give their start angle, angular
+resolution and maximum range.
 
 :class:`CarmenLog` reads a file (gzip by its magic bytes, whatever its name) and yields :class:`Param`,
 :class:`Odometry`, :class:`TruePose` and :class:`LaserMessage` records in file order, with their line numbers. A
@@ -57,9 +61,20 @@ OLD_LASERS = ("FLASER", "RLASER")
 ROBOT_LASERS = ("ROBOTLASER1", "ROBOTLASER2")
 FRONT_LASERS = ("FLASER", "ROBOTLASER1")
 """Laser messages of the front laser (the others are the rear laser's)."""
-OLD_LASER_START_ANGLE = -math.pi / 2
-OLD_LASER_INCREMENTS = {180: 1.0, 181: 1.0, 360: 0.5, 361: 0.5, 400: 0.25, 401: 0.25}
-"""Angular step, degrees, of an old laser line by its number of readings (CARMEN's readlog.c)."""
+OLD_LASER_GEOMETRY = {
+    180: (-90.0, 1.0),
+    181: (-90.0, 1.0),
+    360: (-90.0, 0.5),
+    361: (-90.0, 0.5),
+    100: (-50.0, 1.0),
+    101: (-50.0, 1.0),
+    200: (-50.0, 0.5),
+    201: (-50.0, 0.5),
+    400: (-50.0, 0.25),
+    401: (-50.0, 0.25),
+}
+"""First beam and angular step, degrees, of an old laser line by its number of readings: the SICK LMS's modes as
+CARMEN's laser driver configures them."""
 
 
 class CarmenFormatError(ValueError):
@@ -319,9 +334,9 @@ class CarmenLog:
         ranges = fields.numbers(count, "reading")
         laser_pose = fields.pose("x y theta")
         robot_pose = fields.pose("odom_x odom_y odom_theta")
-        increment = OLD_LASER_INCREMENTS.get(count)
-        step = math.radians(increment) if increment is not None else math.pi / max(count - 1, 1)
-        return self._laser(fields, ranges, OLD_LASER_START_ANGLE, step, None, laser_pose, robot_pose)
+        start_deg, step_deg = OLD_LASER_GEOMETRY.get(count, (-90.0, 180.0 / max(count - 1, 1)))
+        start, step = math.radians(start_deg), math.radians(step_deg)
+        return self._laser(fields, ranges, start, step, None, laser_pose, robot_pose)
 
     def _robot_laser(self, fields: _Fields) -> LaserMessage:
         header = "laser_type start_angle field_of_view angular_resolution maximum_range accuracy remission_mode"

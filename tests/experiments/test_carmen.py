@@ -141,6 +141,30 @@ def test_the_reader_yields_typed_records_with_the_lasers_geometry(tmp_path):
 
 
 @pytest.mark.parametrize(
+    ("count", "first_deg", "last_deg"),
+    [
+        (181, -90, 90),
+        (180, -90, 89),
+        (361, -90, 90),
+        (360, -90, 89.5),
+        (401, -50, 50),
+        (400, -50, 49.75),
+        (101, -50, 50),
+        (201, -50, 50),
+        (7, -90, 90),
+    ],
+)
+def test_an_old_laser_lines_beams_follow_the_sick_mode_its_count_of_readings_tells(
+    tmp_path, count, first_deg, last_deg
+):
+    # A 100-degree SICK scan (401 readings at 0.25 degree) starts at -50 degrees, not at CARMEN's reader's -90.
+    path = write_log(tmp_path / "old.log", [flaser((0.0, 0.0, 0.0), 1.0, [2.0] * count)])
+    (scan,) = CarmenLog(path).records()
+    assert scan.angle_min == pytest.approx(np.radians(first_deg), abs=1e-12)
+    assert scan.angle_min + (count - 1) * scan.angle_increment == pytest.approx(np.radians(last_deg), abs=1e-12)
+
+
+@pytest.mark.parametrize(
     ("content", "line", "expected"),
     [
         ("Some notes about the data set.\nNot a log.\n", 1, "expected a CARMEN message, an upper-case message name"),
