@@ -220,6 +220,8 @@ def import_carmen(
     clock = odometry.clock
     duration_s = float(odometry.stamps_ns[-1] - odometry.stamps_ns[0]) / NANOSECONDS
     warnings = [*_clock_warnings(log_path, odometry, duration_s), *_rear_laser_notes(log_path, records)]
+    if log.cut_off_line is not None:
+        warnings.append(f"{log_path}:{log.cut_off_line}: the file ends in the middle of this line, left out")
     cells = grid.occupied.size
     occupied = int(grid.occupied.sum())
     free = int(grid.known.sum()) - occupied

@@ -33,7 +33,10 @@ resolution and maximum range.
 :class:`CarmenLog` reads a file (gzip by its magic bytes, whatever its name) and yields :class:`Param`,
 :class:`Odometry`, :class:`TruePose` and :class:`LaserMessage` records in file order, with their line numbers. A
 line that is not a CARMEN message, or a known message with a wrong field count or a field that is not a finite
-number, raises :class:`CarmenFormatError` naming the file, the line and what was expected. Other message types
+number, raises :class:`CarmenFormatError` naming the file, the line and what was expected, but for a last line that
+the end of the file cuts off (no end of line after it; a gzip stream that ends before its end marker cuts the line it
+was in): a log copied or written only in part keeps its complete lines, and the cut one is left out and named in
+:attr:`CarmenLog.cut_off_line`. Other message types
 (``NEFF`` in the Radish corrected logs: the SLAM's effective sample size; ``SYNC``, ``RAWLASER1``...) are skipped
 and counted in :attr:`CarmenLog.skipped`.
 """
@@ -234,6 +237,8 @@ class CarmenLog:
     ----------
     skipped : collections.Counter
         Lines of message types this reader does not know, by type, counted as :meth:`records` reads them.
+    cut_off_line : int or None
+        The number of a last line that the end of the file cut off, left out (set when :meth:`records` reaches it).
     size : int
         The file's size on disk, bytes (the unit of :meth:`records`' progress).
     """
@@ -241,6 +246,7 @@ class CarmenLog:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.skipped: Counter[str] = Counter()
+        self.cut_off_line: int | None = None
         self.size = self.path.stat().st_size
 
     def records(self, progress: Callable[[int], None] | None = None) -> Iterator[Record]:
@@ -254,8 +260,8 @@ class CarmenLog:
         Raises
         ------
         CarmenFormatError
-            For a line that is not a CARMEN message or a malformed known message, a file that is not text, a
-            damaged gzip stream, or a file without any CARMEN message.
+            For a line that is not a CARMEN message or a malformed known message (but a cut-off last line), a file
+            that is not text, a damaged gzip stream, or a file without any CARMEN message.
         """
         number = 0
         messages = 0
@@ -271,11 +277,19 @@ class CarmenLog:
                         tokens = self._decode(number, data).split()
                         if not tokens or tokens[0].startswith("#"):
                             continue
-                        record = self._parse(number, tokens)
+                        try:
+                            record = self._parse(number, tokens)
+                        except CarmenFormatError:
+                            if data.endswith(b"\n"):
+                                raise
+                            self.cut_off_line = number
+                            break
                         messages += 1
                         if record is not None:
                             yield record
-                except (gzip.BadGzipFile, EOFError, zlib.error) as exc:
+                except EOFError:  # the stream ends before its end marker: its last line is cut
+                    self.cut_off_line = number + 1
+                except (gzip.BadGzipFile, zlib.error) as exc:
                     raise CarmenFormatError(self.path, number + 1, f"expected a complete gzip stream ({exc})") from None
         if progress is not None:
             progress(self.size)

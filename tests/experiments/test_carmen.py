@@ -197,6 +197,30 @@ def test_a_byte_that_is_not_utf8_is_reported_on_its_line(tmp_path, compress):
     )
 
 
+def test_a_last_line_cut_off_by_the_end_of_the_file_is_left_out_with_a_warning(tmp_path):
+    lines = corrected_log(loop_poses(8), 10.0 + np.arange(8))
+    cut = lines[-3][:40]  # the last scan's FLASER line, cut in its readings, with no end of line
+    path = tmp_path / "cut.log"
+    path.write_text("\n".join([*lines[:-3], cut]))
+    log = CarmenLog(path)
+    records = list(log.records())
+    assert log.cut_off_line == len(lines) - 2 and records[-1].line == len(lines) - 3
+    summary = import_carmen(path, tmp_path / "out")
+    assert summary.scans == 7
+    assert summary.warnings[-1] == f"{path}:{len(lines) - 2}: the file ends in the middle of this line, left out"
+    # A gzip stream that ends before its end marker: its complete lines are kept, the line it ends in is cut.
+    whole = gzip.compress(("\n".join(lines) + "\n").encode())
+    short = tmp_path / "short.log.gz"
+    short.write_bytes(whole[: len(whole) * 2 // 3])
+    log = CarmenLog(short)
+    records = list(log.records())
+    assert log.cut_off_line == records[-1].line + 1 and 10 < records[-1].line < len(lines)
+    # A malformed line that is not the last one still stops the read.
+    path.write_text("\n".join([*lines[:-3], cut, *lines[-2:]]) + "\n")
+    with pytest.raises(CarmenFormatError, match=rf"cut.log:{len(lines) - 2}: FLASER: expected 190 fields"):
+        list(CarmenLog(path).records())
+
+
 def test_a_log_without_a_front_laser_or_with_two_kinds_is_refused(tmp_path):
     odometry = odom((0.0, 0.0, 0.0), 1.0)
     with pytest.raises(CarmenFormatError, match=r"no_laser.log:1: expected front-laser lines"):
