@@ -15,13 +15,21 @@ topic              type                             content
                                                     odometry's displacement
 ``/tf``            tf2_msgs/msg/TFMessage           ``odom`` -> ``base_link`` at each odometry message
 ``/ground_truth``  nav_msgs/msg/Odometry            the corrected robot pose (``map`` -> ``base_link``) at each scan
-``/tf_static``     tf2_msgs/msg/TFMessage           ``base_link`` -> ``laser``: ``PARAM robot_frontlaser_offset``
-                                                    ahead (0 when the log does not set it)
+``/tf_static``     tf2_msgs/msg/TFMessage           ``base_link`` -> ``laser``: the laser's mount (below)
 =================  ===============================  ==============================================================
 
 so that ``racelab replay DIR/bag --map DIR/map.yaml`` (:func:`experiments.bags.replay_bag`) runs the filter on it
 with the corrected poses as the reference. The corrected poses are the SLAM's estimate, the customary reference
 for these logs, not independent ground truth. Rear-laser lines (``RLASER``, ``ROBOTLASER2``) are not written.
+
+**The laser's mount.** Each laser line gives the laser's pose and the robot's; CARMEN's robot module puts the laser
+``PARAM robot_frontlaser_offset`` ahead of the robot (``frontlaser_side_offset`` to its left and
+``frontlaser_angular_offset`` turned, in later versions). The mount is the median over the scans of the laser pose
+in the robot's frame, so that the bag puts the laser where the map's beams start from, whatever the PARAM lines
+say (a log without them, or one whose lines put the laser on the robot whatever its PARAM, as the Radish corrected
+logs do with 0). Its forward and sideways offsets go into ``/tf_static``; a turn is added to each scan's angles
+instead, as the filter models the laser facing forward. A PARAM offset that differs from the lines' by more than
+:data:`MOUNT_TOLERANCE_M`, and lines that disagree among themselves by more, are warnings.
 
 **Maximum range.** A ``ROBOTLASER1`` line gives its laser's maximum range. An ``FLASER`` line does not: it is
 ``PARAM robot_front_laser_max`` when the log sets it; otherwise the log's largest reading when that is a saturation
@@ -65,9 +73,17 @@ from types import SimpleNamespace
 import numpy as np
 
 from experiments.carmen.clock import NANOSECONDS
-from experiments.carmen.log import FRONT_LASERS, CarmenFormatError, CarmenLog, LaserMessage, Odometry, Param
+from experiments.carmen.log import (
+    FRONT_LASERS,
+    CarmenFormatError,
+    CarmenLog,
+    LaserMessage,
+    Odometry,
+    Param,
+)
 from experiments.carmen.mapping import build_map, endpoints_near_occupied, robot_path, save_map_server, scan_beams
 from experiments.carmen.odometry import rebuild_odometry
+from localization.geometry import relative
 
 DEFAULT_RESOLUTION_M = 0.05
 DEFAULT_CLEAR_NO_RETURN_M = 0.0
@@ -76,6 +92,9 @@ OLD_LASER_MAX_RANGE_M = 80.0
 SATURATION_MIN_COUNT = 10
 SATURATION_RATIO = 10.0
 LASER_OFFSET_PARAM = "robot_frontlaser_offset"
+MOUNT_TOLERANCE_M = 0.01
+"""How far, m, a laser line's mount may be from the log's median mount, or the PARAM offset from it, without a
+warning (the lines print poses to the millimetre or finer)."""
 LASER_MAX_PARAM = "robot_front_laser_max"
 WHERE_SHOWN = 5
 """How many line numbers a warning lists."""
@@ -111,7 +130,7 @@ class ImportSummary:
     max_range_m: float
     max_range_source: str
     no_return_fraction: float
-    laser_offset_m: float
+    laser_mount: tuple[float, float, float]
     clear_no_return_m: float
     map_size: tuple[int, int]
     resolution: float
@@ -132,7 +151,8 @@ class ImportSummary:
             f"corrected trajectory {self.path_length_m:.1f} m; stamps: {self.backward_stamps} backwards, "
             f"{self.repeated_stamps} repeated, moved by {self.max_stamp_shift_s:.3f} s at most",
             f"laser: max range {self.max_range_m:g} m ({self.max_range_source}), {100 * self.no_return_fraction:.1f} % "
-            f"of readings without a return, mounted {self.laser_offset_m:g} m ahead of base_link",
+            f"of readings without a return, mounted {self.laser_mount[0]:g} m ahead of base_link, "
+            f"{self.laser_mount[1]:g} m to its left, turned {math.degrees(self.laser_mount[2]):g} deg",
             f"map {width} x {height} cells at {self.resolution:g} m ({width * self.resolution:.1f} m x "
             f"{height * self.resolution:.1f} m): {occupied:.1f} % occupied, {free:.1f} % free, {unknown:.1f} % "
             f"unknown; {100 * self.endpoints_near_occupied:.1f} % of returns within one cell of an occupied cell; "
@@ -200,7 +220,7 @@ def import_carmen(
         raise CarmenFormatError(log_path, records[-1].line, f"expected ODOM lines ({exc})") from None
     max_range, max_range_source = _max_range(log_path, scans, params)
     max_ranges = np.array([max_range if s.max_range is None else s.max_range for s in scans])
-    offset = _number_param(log_path, params, LASER_OFFSET_PARAM, 0.0)
+    mount, mount_warnings = _laser_mount(log_path, scans, params)
 
     angles = [s.angle_min + s.angle_increment * np.arange(s.ranges.size) for s in scans]
     laser_poses = np.array([s.laser_pose for s in scans])
@@ -214,12 +234,16 @@ def import_carmen(
 
     out_dir.mkdir(parents=True, exist_ok=True)
     save_map_server(grid, map_yaml)
-    _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress)
+    _write_bag(bag_dir, odometry, scans, max_ranges, mount, progress)
 
     readings = np.concatenate(ranges)
     clock = odometry.clock
     duration_s = float(odometry.stamps_ns[-1] - odometry.stamps_ns[0]) / NANOSECONDS
-    warnings = [*_clock_warnings(log_path, odometry, duration_s), *_rear_laser_notes(log_path, records)]
+    warnings = [
+        *mount_warnings,
+        *_clock_warnings(log_path, odometry, duration_s),
+        *_rear_laser_notes(log_path, records),
+    ]
     if log.cut_off_line is not None:
         warnings.append(f"{log_path}:{log.cut_off_line}: the file ends in the middle of this line, left out")
     cells = grid.occupied.size
@@ -241,7 +265,7 @@ def import_carmen(
         max_range_m=max_range,
         max_range_source=max_range_source,
         no_return_fraction=float(np.mean(readings >= np.repeat(max_ranges, [r.size for r in ranges]))),
-        laser_offset_m=offset,
+        laser_mount=mount,
         clear_no_return_m=float(clear_no_return_m),
         map_size=(grid.width, grid.height),
         resolution=float(resolution),
@@ -281,6 +305,29 @@ def _number_param(log_path, params, name, default):
     if not math.isfinite(value):
         raise CarmenFormatError(log_path, param.line, f"PARAM {name}: expected a number of metres, got {param.value!r}")
     return value
+
+
+def _laser_mount(log_path, scans, params):
+    """The front laser's mount on the robot, ``(x, y, yaw)`` (m, m, rad), from the laser lines (the rule in the
+    module docstring), and the warnings of lines and PARAM that disagree with it."""
+    mounts = relative(np.array([s.robot_pose for s in scans]), np.array([s.laser_pose for s in scans]))
+    x, y = (float(v) for v in np.median(mounts[:, :2], axis=0))
+    yaw = float(np.arctan2(np.median(np.sin(mounts[:, 2])), np.median(np.cos(mounts[:, 2]))))
+    warnings = []
+    apart = np.hypot(mounts[:, 0] - x, mounts[:, 1] - y)
+    worst = int(np.argmax(apart))
+    if apart[worst] > MOUNT_TOLERANCE_M:
+        warnings.append(
+            f"{log_path}:{scans[worst].line}: the laser lines do not show one mount: this one puts the laser "
+            f"{apart[worst]:.3f} m from where the median of the {len(scans)} scans does ({x:g} m ahead, {y:g} m left)"
+        )
+    param = _number_param(log_path, params, LASER_OFFSET_PARAM, None)
+    if param is not None and abs(param - x) > MOUNT_TOLERANCE_M:
+        warnings.append(
+            f"{log_path}:{params[LASER_OFFSET_PARAM].line}: PARAM {LASER_OFFSET_PARAM} puts the laser {param:g} m "
+            f"ahead, the laser lines {x:g} m: the lines' mount is used, as the map is built from their laser poses"
+        )
+    return (x, y, yaw), warnings
 
 
 def _max_range(log_path, scans, params):
@@ -331,8 +378,9 @@ def _rear_laser_notes(log_path, records):
     return [f"{log_path}: {rear} rear-laser lines are not written (the filter reads one laser)"] if rear else []
 
 
-def _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress):
-    """Write the bag's messages in time order (odometry first where a scan shares its stamp)."""
+def _write_bag(bag_dir, odometry, scans, max_ranges, mount, progress):
+    """Write the bag's messages in time order (odometry first where a scan shares its stamp); the laser ``mount``'s
+    offsets in the static transform, its turn in the scans' angles."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from experiments.bags import TOPICS, _Messages, _typestore
@@ -353,7 +401,7 @@ def _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress):
                 progress("write", written, total)
 
         first = odometry.stamps_ns[0] / NANOSECONDS
-        write("tf_static", odometry.stamps_ns[0], build.transforms(first, [("base_link", "laser", (offset, 0.0, 0.0))]))
+        write("tf_static", odometry.stamps_ns[0], build.transforms(first, [("base_link", "laser", (*mount[:2], 0.0))]))
         scan_at = 0
         for stamp_ns, pose, twist in zip(odometry.stamps_ns, odometry.poses, odometry.twists, strict=True):
             stamp = stamp_ns / NANOSECONDS
@@ -364,7 +412,7 @@ def _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress):
                 write("truth", stamp_ns, build.odometry(stamp, "map", "base_link", scan.robot_pose))
                 geometry = SimpleNamespace(
                     stamp=stamp,
-                    angle_min=scan.angle_min,
+                    angle_min=scan.angle_min + mount[2],
                     angle_increment=scan.angle_increment,
                     time_increment=0.0,
                     range_min=0.0,

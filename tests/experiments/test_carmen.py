@@ -365,6 +365,42 @@ def test_the_bag_replays_with_the_filter_following_the_reference(tmp_path):
     assert errors.size == 60 and np.nanmax(errors) < 0.15 and np.sqrt(np.nanmean(errors**2)) < 0.06
 
 
+def test_the_laser_mount_is_where_the_laser_lines_put_the_laser(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    # The laser 0.25 m ahead of the robot, 0.05 m to its left, turned 0.1 rad, in every FLASER line; the log's
+    # PARAM robot_frontlaser_offset says 0.
+    mount = np.array([0.25, 0.05, 0.1])
+    lines = []
+    for line in corrected_log(loop_poses(8), 10.0 + np.arange(8)):
+        if line.startswith("FLASER"):
+            tokens = line.split()
+            tokens[-9:-6] = (f"{v:.6f}" for v in compose(np.array(tokens[-6:-3], dtype=float), mount))
+            line = " ".join(tokens)
+        lines.append(line)
+    log = write_log(tmp_path / "mounted.log", lines)
+    summary = import_carmen(log, tmp_path / "out")
+    np.testing.assert_allclose(summary.laser_mount, mount, atol=2e-6)
+    assert summary.warnings[0] == (
+        f"{log}:2: PARAM robot_frontlaser_offset puts the laser 0 m ahead, the laser lines 0.25 m: the lines' mount "
+        "is used, as the map is built from their laser poses"
+    )
+    with AnyReader([tmp_path / "out" / "bag"]) as reader:
+        by_topic = {c.topic: c for c in reader.connections}
+        _, _, raw = next(reader.messages(connections=[by_topic["/tf_static"]]))
+        (transform,) = reader.deserialize(raw, by_topic["/tf_static"].msgtype).transforms
+        offset = transform.transform.translation
+        assert (transform.child_frame_id, offset.x, offset.y, transform.transform.rotation.w) == (
+            "laser",
+            pytest.approx(0.25, abs=2e-6),
+            pytest.approx(0.05, abs=2e-6),
+            1.0,
+        )
+        _, _, raw = next(reader.messages(connections=[by_topic["/scan"]]))
+        scan = reader.deserialize(raw, by_topic["/scan"].msgtype)
+        assert scan.angle_min == pytest.approx(-np.pi / 2 + 0.1, abs=2e-6)  # the turn, in the beams' angles
+
+
 def test_the_command_imports_and_refuses_bad_input(tmp_path, capsys):
     log = write_log(tmp_path / "room.log", corrected_log(loop_poses(8), 10.0 + np.arange(8)))
     out = tmp_path / "dataset"
