@@ -22,6 +22,17 @@ so that ``racelab replay DIR/bag --map DIR/map.yaml`` (:func:`experiments.bags.r
 with the corrected poses as the reference. The corrected poses are the SLAM's estimate, the customary reference
 for these logs, not independent ground truth. Rear-laser lines (``RLASER``, ``ROBOTLASER2``) are not written.
 
+**The reference.** The poses the map is built from and the replay is scored against (``/ground_truth``) are the
+laser lines' in a SLAM-corrected log, recognised by its ODOM lines that reset to the scans' poses
+(:mod:`experiments.carmen.odometry`). A log without those resets whose laser lines' robot poses are the odometry's
+(within one ODOM step of it at every scan: CARMEN's robot module stamps each scan with the odometry interpolated to
+it) is a raw log: with ``TRUEPOS`` lines (CARMEN's simulator writes them: the true pose and the odometry's), each
+scan's true pose is the last ``TRUEPOS`` line's (the first one's, for scans before it) carried on by the odometry
+from that line to the scan; without them it is refused, as a map of the odometry drifts with it and a filter scored
+against the odometry it follows scores well however far it is from the robot (a simulated raw log of
+``basement_loop``: 0.062 m RMSE against its odometry while 2.2 m from the truth; with its TRUEPOS lines, 0.058 m
+against them and against the truth).
+
 **The laser's mount.** Each laser line gives the laser's pose and the robot's; CARMEN's robot module puts the laser
 ``PARAM robot_frontlaser_offset`` ahead of the robot (``frontlaser_side_offset`` to its left and
 ``frontlaser_angular_offset`` turned, in later versions). The mount is the median over the scans of the laser pose
@@ -65,6 +76,7 @@ walls and the filter does no better. By default no-return beams are left out of 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,10 +92,11 @@ from experiments.carmen.log import (
     LaserMessage,
     Odometry,
     Param,
+    TruePose,
 )
 from experiments.carmen.mapping import build_map, endpoints_near_occupied, robot_path, save_map_server, scan_beams
 from experiments.carmen.odometry import rebuild_odometry
-from localization.geometry import relative
+from localization.geometry import compose, relative
 
 DEFAULT_RESOLUTION_M = 0.05
 DEFAULT_CLEAR_NO_RETURN_M = 0.0
@@ -110,7 +123,7 @@ class ImportSummary:
     """What an import wrote and found (counts of the log's lines or of the bag's messages).
 
     ``odometry_lines`` are the ODOM lines that move the odometry, ``resets`` the others; ``duration_s`` spans the
-    bag's messages; ``path_length_m`` is the corrected trajectory's, scan to scan; ``map_fractions`` are of the
+    bag's messages; ``path_length_m`` is the reference trajectory's, scan to scan; ``map_fractions`` are of the
     map's cells (occupied, free, unknown); ``endpoints_near_occupied`` is the fraction of in-range beam endpoints
     within one cell of an occupied cell.
     """
@@ -131,6 +144,7 @@ class ImportSummary:
     max_range_source: str
     no_return_fraction: float
     laser_mount: tuple[float, float, float]
+    reference: str
     clear_no_return_m: float
     map_size: tuple[int, int]
     resolution: float
@@ -148,8 +162,8 @@ class ImportSummary:
             f"{self.log.name}: {self.scans} scans, {self.odometry_lines + self.resets} ODOM lines ({self.resets} of "
             f"them resets to the corrected pose) -> {self.odometry_messages} odometry messages over "
             f"{self.duration_s:.1f} s",
-            f"corrected trajectory {self.path_length_m:.1f} m; stamps: {self.backward_stamps} backwards, "
-            f"{self.repeated_stamps} repeated, moved by {self.max_stamp_shift_s:.3f} s at most",
+            f"reference: {self.reference}; trajectory {self.path_length_m:.1f} m; stamps: {self.backward_stamps} "
+            f"backwards, {self.repeated_stamps} repeated, moved by {self.max_stamp_shift_s:.3f} s at most",
             f"laser: max range {self.max_range_m:g} m ({self.max_range_source}), {100 * self.no_return_fraction:.1f} % "
             f"of readings without a return, mounted {self.laser_mount[0]:g} m ahead of base_link, "
             f"{self.laser_mount[1]:g} m to its left, turned {math.degrees(self.laser_mount[2]):g} deg",
@@ -211,13 +225,14 @@ def import_carmen(
     log = CarmenLog(log_path)
     kilobytes = math.ceil(log.size / 1000)
     report = None if progress is None else (lambda done: progress("read", math.ceil(done / 1000), kilobytes))
-    records = [r for r in log.records(report) if isinstance(r, (Param, Odometry, LaserMessage))]
+    records = [r for r in log.records(report) if isinstance(r, (Param, Odometry, TruePose, LaserMessage))]
     params = {r.name: r for r in records if isinstance(r, Param)}
     scans = _front_scans(log_path, records)
     try:
         odometry = rebuild_odometry(records)
     except ValueError as exc:
         raise CarmenFormatError(log_path, records[-1].line, f"expected ODOM lines ({exc})") from None
+    scans, reference = _reference_poses(log_path, records, scans, odometry)
     max_range, max_range_source = _max_range(log_path, scans, params)
     max_ranges = np.array([max_range if s.max_range is None else s.max_range for s in scans])
     mount, mount_warnings = _laser_mount(log_path, scans, params)
@@ -266,6 +281,7 @@ def import_carmen(
         max_range_source=max_range_source,
         no_return_fraction=float(np.mean(readings >= np.repeat(max_ranges, [r.size for r in ranges]))),
         laser_mount=mount,
+        reference=reference,
         clear_no_return_m=float(clear_no_return_m),
         map_size=(grid.width, grid.height),
         resolution=float(resolution),
@@ -305,6 +321,44 @@ def _number_param(log_path, params, name, default):
     if not math.isfinite(value):
         raise CarmenFormatError(log_path, param.line, f"PARAM {name}: expected a number of metres, got {param.value!r}")
     return value
+
+
+def _reference_poses(log_path, records, scans, odometry):
+    """The scans with the poses to map and score against, and where those come from (the rule in the module
+    docstring)."""
+    if odometry.resets:
+        return scans, "the laser lines' corrected poses"
+    if any(isinstance(r, TruePose) for r in records):
+        return _at_true_poses(records, scans), "TRUEPOS lines"
+    odometry_lines = np.array([r.pose[:2] for r in records if isinstance(r, Odometry)])
+    step = float(np.max(np.hypot(*np.diff(odometry_lines, axis=0).T), initial=0.0))
+    at_scans = odometry.poses[np.searchsorted(odometry.stamps_ns, odometry.scan_stamps_ns), :2]
+    apart = float(np.max(np.hypot(*(np.array([s.robot_pose[:2] for s in scans]) - at_scans).T)))
+    if apart <= step + MOUNT_TOLERANCE_M:
+        raise CarmenFormatError(
+            log_path,
+            scans[0].line,
+            "expected corrected poses or TRUEPOS lines: no ODOM line resets to a scan's pose and every laser line's "
+            f"robot pose is the odometry's (within {apart:.3f} m, an ODOM step being up to {step:.3f} m): a raw log "
+            "has no reference to score a filter against, and a map of its odometry drifts with it; use the log's "
+            "SLAM-corrected version",
+        )
+    return scans, "the laser lines' corrected poses"
+
+
+def _at_true_poses(records, scans):
+    """``scans`` with the true robot and laser poses of the log's TRUEPOS lines (the rule in the module docstring)."""
+    front = {id(s) for s in scans}
+    truth = next(r for r in records if isinstance(r, TruePose))
+    moved = []
+    for record in records:
+        if isinstance(record, TruePose):
+            truth = record
+        elif id(record) in front:
+            robot = compose(truth.pose, relative(truth.odometry_pose, record.robot_pose))
+            laser = compose(robot, relative(record.robot_pose, record.laser_pose))
+            moved.append(dataclasses.replace(record, robot_pose=robot, laser_pose=laser))
+    return moved
 
 
 def _laser_mount(log_path, scans, params):

@@ -365,6 +365,52 @@ def test_the_bag_replays_with_the_filter_following_the_reference(tmp_path):
     assert errors.size == 60 and np.nanmax(errors) < 0.15 and np.sqrt(np.nanmean(errors**2)) < 0.06
 
 
+def raw_log(truth, stamps, true_poses):
+    """The lines of a raw log (no corrected poses, no resets) of a robot at poses ``truth`` ``(S, 3)``: its odometry
+    measures each step 5 % long and turns 0.02 rad more, its laser lines carry the odometry pose; with
+    ``true_poses``, a TRUEPOS line before each scan, as CARMEN's simulator writes them."""
+    lines, odometry = ["PARAM robot_frontlaser_offset 0.0 nohost 0"], truth[0]
+    for k, pose in enumerate(truth):
+        if k > 0:
+            step = relative(truth[k - 1], pose)
+            odometry = compose(odometry, np.array([1.05 * step[0], step[1], step[2] + 0.02]))
+        lines.append(odom(odometry, stamps[k]))
+        if true_poses:
+            (x, y, theta), (u, v, phi) = pose, odometry
+            lines.append(f"TRUEPOS {x:.6f} {y:.6f} {theta:.6f} {u:.6f} {v:.6f} {phi:.6f} {stamps[k]} h {stamps[k]}")
+        lines.append(flaser(odometry, stamps[k], room_ranges(pose)))
+    return lines
+
+
+def test_a_raw_log_is_scored_against_its_truepos_lines_or_refused_without_them(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    truth, stamps = loop_poses(16), 10.0 + 0.5 * np.arange(16)
+    log = write_log(tmp_path / "simulated.log", raw_log(truth, stamps, true_poses=True))
+    summary = import_carmen(log, tmp_path / "simulated")
+    assert summary.reference == "TRUEPOS lines" and summary.scans == 16
+    with AnyReader([tmp_path / "simulated" / "bag"]) as reader:
+        connection = next(c for c in reader.connections if c.topic == "/ground_truth")
+        reference = [
+            reader.deserialize(raw, connection.msgtype).pose.pose for _, _, raw in reader.messages([connection])
+        ]
+    np.testing.assert_allclose([[p.position.x, p.position.y] for p in reference], truth[:, :2], atol=2e-6)
+    grid = OccupancyGrid.from_yaml(tmp_path / "simulated" / "map.yaml")
+    walls = np.array(
+        [[3.0, 0.0], [-3.0, -0.5], [0.0, 2.0], [1.0, -2.0]]
+    )  # where the room's walls are, not the odometry's
+    for col, row in grid.world_to_cell(walls):
+        assert grid.occupied[row - 1 : row + 2, col - 1 : col + 2].any(), (col, row)
+    log = write_log(tmp_path / "raw.log", raw_log(truth, stamps, true_poses=False))
+    with pytest.raises(CarmenFormatError) as error:
+        import_carmen(log, tmp_path / "raw")
+    assert str(error.value).startswith(
+        f"{log}:3: expected corrected poses or TRUEPOS lines: no ODOM line resets to a scan's pose and every laser "
+        "line's robot pose is the odometry's (within 0.000 m, an ODOM step being up to 0.7"
+    )
+    assert not (tmp_path / "raw").exists()
+
+
 def test_the_laser_mount_is_where_the_laser_lines_put_the_laser(tmp_path):
     from rosbags.highlevel import AnyReader
 
