@@ -78,6 +78,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -227,7 +228,7 @@ def import_carmen(
     report = None if progress is None else (lambda done: progress("read", math.ceil(done / 1000), kilobytes))
     records = [r for r in log.records(report) if isinstance(r, (Param, Odometry, TruePose, LaserMessage))]
     params = {r.name: r for r in records if isinstance(r, Param)}
-    scans = _front_scans(log_path, records)
+    scans = _front_scans(log_path, records, log.skipped)
     try:
         odometry = rebuild_odometry(records)
     except ValueError as exc:
@@ -292,12 +293,19 @@ def import_carmen(
     )
 
 
-def _front_scans(log_path, records):
-    """The front laser's scans; the log must have some, and of one message type only."""
+def _front_scans(log_path, records, skipped):
+    """The front laser's scans; the log must have some, and of one message type only. A refusal names the other
+    laser lines the log has (``skipped``: the reader's count of the lines it does not read)."""
     scans = [r for r in records if isinstance(r, LaserMessage) and r.front]
     if not scans:
         last = records[-1].line if records else 1
-        raise CarmenFormatError(log_path, last, f"expected front-laser lines ({' or '.join(FRONT_LASERS)}), found none")
+        others = Counter(r.message for r in records if isinstance(r, LaserMessage))
+        others.update({name: count for name, count in skipped.items() if name.startswith("RAWLASER")})
+        found = ", ".join(f"{count} {name}" for name, count in sorted(others.items()))
+        why = f" (only {found} lines: the rear laser's, or raw lines without a pose to map them from)" if found else ""
+        raise CarmenFormatError(
+            log_path, last, f"expected front-laser lines ({' or '.join(FRONT_LASERS)}), found none{why}"
+        )
     mixed = next((s for s in scans if s.message != scans[0].message), None)
     if mixed is not None:
         raise CarmenFormatError(

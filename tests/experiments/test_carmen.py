@@ -223,8 +223,16 @@ def test_a_last_line_cut_off_by_the_end_of_the_file_is_left_out_with_a_warning(t
 
 def test_a_log_without_a_front_laser_or_with_two_kinds_is_refused(tmp_path):
     odometry = odom((0.0, 0.0, 0.0), 1.0)
-    with pytest.raises(CarmenFormatError, match=r"no_laser.log:1: expected front-laser lines"):
+    with pytest.raises(CarmenFormatError, match=r"no_laser.log:1: expected front-laser lines .*, found none$"):
         import_carmen(write_log(tmp_path / "no_laser.log", [odometry]), tmp_path / "a")
+    rear = "RLASER 3 1.0 2.0 3.0 0 0 3.14 0 0 0 2.0 h 2.0"
+    raw = "RAWLASER1 0 -1.0 2.0 1.0 30.0 0.01 0 3 1.0 2.0 3.0 0 2.5 h 2.5"
+    with pytest.raises(CarmenFormatError) as error:
+        import_carmen(write_log(tmp_path / "other.log", [odometry, rear, raw, raw]), tmp_path / "c")
+    assert str(error.value).endswith(
+        "other.log:2: expected front-laser lines (FLASER or ROBOTLASER1), found none (only 2 RAWLASER1, 1 RLASER "
+        "lines: the rear laser's, or raw lines without a pose to map them from)"
+    )
     robot_laser = "ROBOTLASER1 0 -1.0 2.0 1.0 30.0 0.01 0 3 1.0 2.0 3.0 0 0 0 0 0 0 0 0 0 0 0 0 3.0 h 3.0"
     lines = [odometry, flaser((0.0, 0.0, 0.0), 2.0, [1.0] * 180), robot_laser]
     with pytest.raises(CarmenFormatError, match=r"mixed.log:3: expected FLASER lines only"):
