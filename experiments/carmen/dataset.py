@@ -23,15 +23,16 @@ with the corrected poses as the reference. The corrected poses are the SLAM's es
 for these logs, not independent ground truth. Rear-laser lines (``RLASER``, ``ROBOTLASER2``) are not written.
 
 **The reference.** The poses the map is built from and the replay is scored against (``/ground_truth``) are the
-laser lines' in a SLAM-corrected log, recognised by its ODOM lines that reset to the scans' poses
-(:mod:`experiments.carmen.odometry`). A log without those resets whose laser lines' robot poses are the odometry's
-(within one ODOM step of it at every scan: CARMEN's robot module stamps each scan with the odometry interpolated to
-it) is a raw log: with ``TRUEPOS`` lines (CARMEN's simulator writes them: the true pose and the odometry's), each
-scan's true pose is the last ``TRUEPOS`` line's (the first one's, for scans before it) carried on by the odometry
-from that line to the scan; without them it is refused, as a map of the odometry drifts with it and a filter scored
-against the odometry it follows scores well however far it is from the robot (a simulated raw log of
-``basement_loop``: 0.062 m RMSE against its odometry while 2.2 m from the truth; with its TRUEPOS lines, 0.058 m
-against them and against the truth).
+laser lines' in a SLAM-corrected log: one whose ODOM lines reset to every scan's pose
+(:mod:`experiments.carmen.odometry`), or whose laser lines' robot poses stray from the raw odometry. A log with
+fewer resets (a robot standing still makes an ODOM line repeat a scan's pose) whose laser lines' robot poses are
+the odometry's, within one ODOM step of the raw odometry at every scan (CARMEN's robot module stamps each scan with
+the odometry interpolated to it), is a raw log. With ``TRUEPOS`` lines (CARMEN's simulator writes them: the true
+pose and the odometry's), each scan's true pose is the last ``TRUEPOS`` line's (the first one's, for scans before
+it) carried on by the odometry from that line to the scan; without them the log is refused, as a map of the
+odometry drifts with it and a filter scored against the odometry it follows scores well however far it is from the
+robot (a simulated raw log of ``basement_loop``: 0.062 m RMSE against its odometry while 2.2 m from the truth; with
+its TRUEPOS lines, 0.058 m against them and against the truth).
 
 **The laser's mount.** Each laser line gives the laser's pose and the robot's; CARMEN's robot module puts the laser
 ``PARAM robot_frontlaser_offset`` ahead of the robot (``frontlaser_side_offset`` to its left and
@@ -334,24 +335,21 @@ def _number_param(log_path, params, name, default):
 def _reference_poses(log_path, records, scans, odometry):
     """The scans with the poses to map and score against, and where those come from (the rule in the module
     docstring)."""
-    if odometry.resets:
+    samples = odometry.poses[np.isin(odometry.stamps_ns, odometry.clock.times_ns), :2]  # the log's, not the cuts'
+    step = float(np.max(np.hypot(*np.diff(samples, axis=0).T), initial=0.0))
+    at_scans = odometry.poses[np.searchsorted(odometry.stamps_ns, odometry.scan_stamps_ns), :2]
+    apart = float(np.max(np.hypot(*(np.array([s.robot_pose[:2] for s in scans]) - at_scans).T)))
+    if odometry.resets >= len(scans) or apart > step + MOUNT_TOLERANCE_M:
         return scans, "the laser lines' corrected poses"
     if any(isinstance(r, TruePose) for r in records):
         return _at_true_poses(records, scans), "TRUEPOS lines"
-    odometry_lines = np.array([r.pose[:2] for r in records if isinstance(r, Odometry)])
-    step = float(np.max(np.hypot(*np.diff(odometry_lines, axis=0).T), initial=0.0))
-    at_scans = odometry.poses[np.searchsorted(odometry.stamps_ns, odometry.scan_stamps_ns), :2]
-    apart = float(np.max(np.hypot(*(np.array([s.robot_pose[:2] for s in scans]) - at_scans).T)))
-    if apart <= step + MOUNT_TOLERANCE_M:
-        raise CarmenFormatError(
-            log_path,
-            scans[0].line,
-            "expected corrected poses or TRUEPOS lines: no ODOM line resets to a scan's pose and every laser line's "
-            f"robot pose is the odometry's (within {apart:.3f} m, an ODOM step being up to {step:.3f} m): a raw log "
-            "has no reference to score a filter against, and a map of its odometry drifts with it; use the log's "
-            "SLAM-corrected version",
-        )
-    return scans, "the laser lines' corrected poses"
+    raise CarmenFormatError(
+        log_path,
+        scans[0].line,
+        f"expected corrected poses or TRUEPOS lines: every laser line's robot pose is the odometry's (within "
+        f"{apart:.3f} m, an ODOM step being up to {step:.3f} m): a raw log has no reference to score a filter "
+        "against, and a map of its odometry drifts with it; use the log's SLAM-corrected version",
+    )
 
 
 def _at_true_poses(records, scans):

@@ -409,12 +409,14 @@ def test_a_raw_log_is_scored_against_its_truepos_lines_or_refused_without_them(t
     )  # where the room's walls are, not the odometry's
     for col, row in grid.world_to_cell(walls):
         assert grid.occupied[row - 1 : row + 2, col - 1 : col + 2].any(), (col, row)
-    log = write_log(tmp_path / "raw.log", raw_log(truth, stamps, true_poses=False))
+    lines = raw_log(truth, stamps, true_poses=False)
+    lines[3:3] = [lines[1].replace(" 10.0 h 10.0", " 10.1 h 10.1")]  # standing still: an ODOM line like a reset
+    log = write_log(tmp_path / "raw.log", lines)
     with pytest.raises(CarmenFormatError) as error:
         import_carmen(log, tmp_path / "raw")
     assert str(error.value).startswith(
-        f"{log}:3: expected corrected poses or TRUEPOS lines: no ODOM line resets to a scan's pose and every laser "
-        "line's robot pose is the odometry's (within 0.000 m, an ODOM step being up to 0.7"
+        f"{log}:3: expected corrected poses or TRUEPOS lines: every laser line's robot pose is the odometry's (within "
+        "0.000 m, an ODOM step being up to 0.7"
     )
     assert not (tmp_path / "raw").exists()
 
