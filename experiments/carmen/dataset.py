@@ -15,13 +15,33 @@ topic              type                             content
                                                     odometry's displacement
 ``/tf``            tf2_msgs/msg/TFMessage           ``odom`` -> ``base_link`` at each odometry message
 ``/ground_truth``  nav_msgs/msg/Odometry            the corrected robot pose (``map`` -> ``base_link``) at each scan
-``/tf_static``     tf2_msgs/msg/TFMessage           ``base_link`` -> ``laser``: ``PARAM robot_frontlaser_offset``
-                                                    ahead (0 when the log does not set it)
+``/tf_static``     tf2_msgs/msg/TFMessage           ``base_link`` -> ``laser``: the laser's mount (below)
 =================  ===============================  ==============================================================
 
 so that ``racelab replay DIR/bag --map DIR/map.yaml`` (:func:`experiments.bags.replay_bag`) runs the filter on it
 with the corrected poses as the reference. The corrected poses are the SLAM's estimate, the customary reference
 for these logs, not independent ground truth. Rear-laser lines (``RLASER``, ``ROBOTLASER2``) are not written.
+
+**The reference.** The poses the map is built from and the replay is scored against (``/ground_truth``) are the
+laser lines' in a SLAM-corrected log: one whose ODOM lines reset to every scan's pose
+(:mod:`experiments.carmen.odometry`), or whose laser lines' robot poses stray from the raw odometry. A log with
+fewer resets (a robot standing still makes an ODOM line repeat a scan's pose) whose laser lines' robot poses are
+the odometry's, within one ODOM step of the raw odometry at every scan (CARMEN's robot module stamps each scan with
+the odometry interpolated to it), is a raw log. With ``TRUEPOS`` lines (CARMEN's simulator writes them: the true
+pose and the odometry's), each scan's true pose is the last ``TRUEPOS`` line's (the first one's, for scans before
+it) carried on by the odometry from that line to the scan; without them the log is refused, as a map of the
+odometry drifts with it and a filter scored against the odometry it follows scores well however far it is from the
+robot (a simulated raw log of ``basement_loop``: 0.062 m RMSE against its odometry while 2.2 m from the truth; with
+its TRUEPOS lines, 0.058 m against them and against the truth).
+
+**The laser's mount.** Each laser line gives the laser's pose and the robot's; CARMEN's robot module puts the laser
+``PARAM robot_frontlaser_offset`` ahead of the robot (``frontlaser_side_offset`` to its left and
+``frontlaser_angular_offset`` turned, in later versions). The mount is the median over the scans of the laser pose
+in the robot's frame, so that the bag puts the laser where the map's beams start from, whatever the PARAM lines
+say (a log without them, or one whose lines put the laser on the robot whatever its PARAM, as the Radish corrected
+logs do with 0). Its forward and sideways offsets go into ``/tf_static``; a turn is added to each scan's angles
+instead, as the filter models the laser facing forward. A PARAM offset that differs from the lines' by more than
+:data:`MOUNT_TOLERANCE_M`, and lines that disagree among themselves by more, are warnings.
 
 **Maximum range.** A ``ROBOTLASER1`` line gives its laser's maximum range. An ``FLASER`` line does not: it is
 ``PARAM robot_front_laser_max`` when the log sets it; otherwise the log's largest reading when that is a saturation
@@ -57,7 +77,9 @@ walls and the filter does no better. By default no-return beams are left out of 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -65,9 +87,18 @@ from types import SimpleNamespace
 import numpy as np
 
 from experiments.carmen.clock import NANOSECONDS
-from experiments.carmen.log import FRONT_LASERS, CarmenFormatError, CarmenLog, LaserMessage, Odometry, Param
-from experiments.carmen.mapping import build_map, endpoints_near_occupied, save_map_server, scan_beams
+from experiments.carmen.log import (
+    FRONT_LASERS,
+    CarmenFormatError,
+    CarmenLog,
+    LaserMessage,
+    Odometry,
+    Param,
+    TruePose,
+)
+from experiments.carmen.mapping import build_map, endpoints_near_occupied, robot_path, save_map_server, scan_beams
 from experiments.carmen.odometry import rebuild_odometry
+from localization.geometry import compose, relative
 
 DEFAULT_RESOLUTION_M = 0.05
 DEFAULT_CLEAR_NO_RETURN_M = 0.0
@@ -76,6 +107,9 @@ OLD_LASER_MAX_RANGE_M = 80.0
 SATURATION_MIN_COUNT = 10
 SATURATION_RATIO = 10.0
 LASER_OFFSET_PARAM = "robot_frontlaser_offset"
+MOUNT_TOLERANCE_M = 0.01
+"""How far, m, a laser line's mount may be from the log's median mount, or the PARAM offset from it, without a
+warning (the lines print poses to the millimetre or finer)."""
 LASER_MAX_PARAM = "robot_front_laser_max"
 WHERE_SHOWN = 5
 """How many line numbers a warning lists."""
@@ -91,7 +125,7 @@ class ImportSummary:
     """What an import wrote and found (counts of the log's lines or of the bag's messages).
 
     ``odometry_lines`` are the ODOM lines that move the odometry, ``resets`` the others; ``duration_s`` spans the
-    bag's messages; ``path_length_m`` is the corrected trajectory's, scan to scan; ``map_fractions`` are of the
+    bag's messages; ``path_length_m`` is the reference trajectory's, scan to scan; ``map_fractions`` are of the
     map's cells (occupied, free, unknown); ``endpoints_near_occupied`` is the fraction of in-range beam endpoints
     within one cell of an occupied cell.
     """
@@ -111,7 +145,8 @@ class ImportSummary:
     max_range_m: float
     max_range_source: str
     no_return_fraction: float
-    laser_offset_m: float
+    laser_mount: tuple[float, float, float]
+    reference: str
     clear_no_return_m: float
     map_size: tuple[int, int]
     resolution: float
@@ -129,10 +164,11 @@ class ImportSummary:
             f"{self.log.name}: {self.scans} scans, {self.odometry_lines + self.resets} ODOM lines ({self.resets} of "
             f"them resets to the corrected pose) -> {self.odometry_messages} odometry messages over "
             f"{self.duration_s:.1f} s",
-            f"corrected trajectory {self.path_length_m:.1f} m; stamps: {self.backward_stamps} backwards, "
-            f"{self.repeated_stamps} repeated, moved by {self.max_stamp_shift_s:.3f} s at most",
+            f"reference: {self.reference}; trajectory {self.path_length_m:.1f} m; stamps: {self.backward_stamps} "
+            f"backwards, {self.repeated_stamps} repeated, moved by {self.max_stamp_shift_s:.3f} s at most",
             f"laser: max range {self.max_range_m:g} m ({self.max_range_source}), {100 * self.no_return_fraction:.1f} % "
-            f"of readings without a return, mounted {self.laser_offset_m:g} m ahead of base_link",
+            f"of readings without a return, mounted {self.laser_mount[0]:g} m ahead of base_link, "
+            f"{self.laser_mount[1]:g} m to its left, turned {math.degrees(self.laser_mount[2]):g} deg",
             f"map {width} x {height} cells at {self.resolution:g} m ({width * self.resolution:.1f} m x "
             f"{height * self.resolution:.1f} m): {occupied:.1f} % occupied, {free:.1f} % free, {unknown:.1f} % "
             f"unknown; {100 * self.endpoints_near_occupied:.1f} % of returns within one cell of an occupied cell; "
@@ -191,16 +227,17 @@ def import_carmen(
     log = CarmenLog(log_path)
     kilobytes = math.ceil(log.size / 1000)
     report = None if progress is None else (lambda done: progress("read", math.ceil(done / 1000), kilobytes))
-    records = [r for r in log.records(report) if isinstance(r, (Param, Odometry, LaserMessage))]
+    records = [r for r in log.records(report) if isinstance(r, (Param, Odometry, TruePose, LaserMessage))]
     params = {r.name: r for r in records if isinstance(r, Param)}
-    scans = _front_scans(log_path, records)
+    scans = _front_scans(log_path, records, log.skipped)
     try:
         odometry = rebuild_odometry(records)
     except ValueError as exc:
         raise CarmenFormatError(log_path, records[-1].line, f"expected ODOM lines ({exc})") from None
+    scans, reference = _reference_poses(log_path, records, scans, odometry)
     max_range, max_range_source = _max_range(log_path, scans, params)
     max_ranges = np.array([max_range if s.max_range is None else s.max_range for s in scans])
-    offset = _number_param(log_path, params, LASER_OFFSET_PARAM, 0.0)
+    mount, mount_warnings = _laser_mount(log_path, scans, params)
 
     angles = [s.angle_min + s.angle_increment * np.arange(s.ranges.size) for s in scans]
     laser_poses = np.array([s.laser_pose for s in scans])
@@ -209,17 +246,23 @@ def import_carmen(
     beams = (
         returns if clear_no_return_m == 0 else scan_beams(laser_poses, ranges, angles, max_ranges, clear_no_return_m)
     )
-    grid = build_map(beams, resolution).grid(name=str(map_yaml))
+    robot = np.array([s.robot_pose for s in scans])
+    grid = build_map(beams, resolution, robot_path(robot, laser_poses)).grid(name=str(map_yaml))
 
     out_dir.mkdir(parents=True, exist_ok=True)
     save_map_server(grid, map_yaml)
-    _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress)
+    _write_bag(bag_dir, odometry, scans, max_ranges, mount, progress)
 
-    robot = np.array([s.robot_pose for s in scans])
     readings = np.concatenate(ranges)
     clock = odometry.clock
     duration_s = float(odometry.stamps_ns[-1] - odometry.stamps_ns[0]) / NANOSECONDS
-    warnings = [*_clock_warnings(log_path, odometry, duration_s), *_rear_laser_notes(log_path, records)]
+    warnings = [
+        *mount_warnings,
+        *_clock_warnings(log_path, odometry, duration_s),
+        *_rear_laser_notes(log_path, records),
+    ]
+    if log.cut_off_line is not None:
+        warnings.append(f"{log_path}:{log.cut_off_line}: the file ends in the middle of this line, left out")
     cells = grid.occupied.size
     occupied = int(grid.occupied.sum())
     free = int(grid.known.sum()) - occupied
@@ -239,7 +282,8 @@ def import_carmen(
         max_range_m=max_range,
         max_range_source=max_range_source,
         no_return_fraction=float(np.mean(readings >= np.repeat(max_ranges, [r.size for r in ranges]))),
-        laser_offset_m=offset,
+        laser_mount=mount,
+        reference=reference,
         clear_no_return_m=float(clear_no_return_m),
         map_size=(grid.width, grid.height),
         resolution=float(resolution),
@@ -250,12 +294,19 @@ def import_carmen(
     )
 
 
-def _front_scans(log_path, records):
-    """The front laser's scans; the log must have some, and of one message type only."""
+def _front_scans(log_path, records, skipped):
+    """The front laser's scans; the log must have some, and of one message type only. A refusal names the other
+    laser lines the log has (``skipped``: the reader's count of the lines it does not read)."""
     scans = [r for r in records if isinstance(r, LaserMessage) and r.front]
     if not scans:
         last = records[-1].line if records else 1
-        raise CarmenFormatError(log_path, last, f"expected front-laser lines ({' or '.join(FRONT_LASERS)}), found none")
+        others = Counter(r.message for r in records if isinstance(r, LaserMessage))
+        others.update({name: count for name, count in skipped.items() if name.startswith("RAWLASER")})
+        found = ", ".join(f"{count} {name}" for name, count in sorted(others.items()))
+        why = f" (only {found} lines: the rear laser's, or raw lines without a pose to map them from)" if found else ""
+        raise CarmenFormatError(
+            log_path, last, f"expected front-laser lines ({' or '.join(FRONT_LASERS)}), found none{why}"
+        )
     mixed = next((s for s in scans if s.message != scans[0].message), None)
     if mixed is not None:
         raise CarmenFormatError(
@@ -279,6 +330,64 @@ def _number_param(log_path, params, name, default):
     if not math.isfinite(value):
         raise CarmenFormatError(log_path, param.line, f"PARAM {name}: expected a number of metres, got {param.value!r}")
     return value
+
+
+def _reference_poses(log_path, records, scans, odometry):
+    """The scans with the poses to map and score against, and where those come from (the rule in the module
+    docstring)."""
+    samples = odometry.poses[np.isin(odometry.stamps_ns, odometry.clock.times_ns), :2]  # the log's, not the cuts'
+    step = float(np.max(np.hypot(*np.diff(samples, axis=0).T), initial=0.0))
+    at_scans = odometry.poses[np.searchsorted(odometry.stamps_ns, odometry.scan_stamps_ns), :2]
+    apart = float(np.max(np.hypot(*(np.array([s.robot_pose[:2] for s in scans]) - at_scans).T)))
+    if odometry.resets >= len(scans) or apart > step + MOUNT_TOLERANCE_M:
+        return scans, "the laser lines' corrected poses"
+    if any(isinstance(r, TruePose) for r in records):
+        return _at_true_poses(records, scans), "TRUEPOS lines"
+    raise CarmenFormatError(
+        log_path,
+        scans[0].line,
+        f"expected corrected poses or TRUEPOS lines: every laser line's robot pose is the odometry's (within "
+        f"{apart:.3f} m, an ODOM step being up to {step:.3f} m): a raw log has no reference to score a filter "
+        "against, and a map of its odometry drifts with it; use the log's SLAM-corrected version",
+    )
+
+
+def _at_true_poses(records, scans):
+    """``scans`` with the true robot and laser poses of the log's TRUEPOS lines (the rule in the module docstring)."""
+    front = {id(s) for s in scans}
+    truth = next(r for r in records if isinstance(r, TruePose))
+    moved = []
+    for record in records:
+        if isinstance(record, TruePose):
+            truth = record
+        elif id(record) in front:
+            robot = compose(truth.pose, relative(truth.odometry_pose, record.robot_pose))
+            laser = compose(robot, relative(record.robot_pose, record.laser_pose))
+            moved.append(dataclasses.replace(record, robot_pose=robot, laser_pose=laser))
+    return moved
+
+
+def _laser_mount(log_path, scans, params):
+    """The front laser's mount on the robot, ``(x, y, yaw)`` (m, m, rad), from the laser lines (the rule in the
+    module docstring), and the warnings of lines and PARAM that disagree with it."""
+    mounts = relative(np.array([s.robot_pose for s in scans]), np.array([s.laser_pose for s in scans]))
+    x, y = (float(v) for v in np.median(mounts[:, :2], axis=0))
+    yaw = float(np.arctan2(np.median(np.sin(mounts[:, 2])), np.median(np.cos(mounts[:, 2]))))
+    warnings = []
+    apart = np.hypot(mounts[:, 0] - x, mounts[:, 1] - y)
+    worst = int(np.argmax(apart))
+    if apart[worst] > MOUNT_TOLERANCE_M:
+        warnings.append(
+            f"{log_path}:{scans[worst].line}: the laser lines do not show one mount: this one puts the laser "
+            f"{apart[worst]:.3f} m from where the median of the {len(scans)} scans does ({x:g} m ahead, {y:g} m left)"
+        )
+    param = _number_param(log_path, params, LASER_OFFSET_PARAM, None)
+    if param is not None and abs(param - x) > MOUNT_TOLERANCE_M:
+        warnings.append(
+            f"{log_path}:{params[LASER_OFFSET_PARAM].line}: PARAM {LASER_OFFSET_PARAM} puts the laser {param:g} m "
+            f"ahead, the laser lines {x:g} m: the lines' mount is used, as the map is built from their laser poses"
+        )
+    return (x, y, yaw), warnings
 
 
 def _max_range(log_path, scans, params):
@@ -329,8 +438,9 @@ def _rear_laser_notes(log_path, records):
     return [f"{log_path}: {rear} rear-laser lines are not written (the filter reads one laser)"] if rear else []
 
 
-def _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress):
-    """Write the bag's messages in time order (odometry first where a scan shares its stamp)."""
+def _write_bag(bag_dir, odometry, scans, max_ranges, mount, progress):
+    """Write the bag's messages in time order (odometry first where a scan shares its stamp); the laser ``mount``'s
+    offsets in the static transform, its turn in the scans' angles."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from experiments.bags import TOPICS, _Messages, _typestore
@@ -351,7 +461,7 @@ def _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress):
                 progress("write", written, total)
 
         first = odometry.stamps_ns[0] / NANOSECONDS
-        write("tf_static", odometry.stamps_ns[0], build.transforms(first, [("base_link", "laser", (offset, 0.0, 0.0))]))
+        write("tf_static", odometry.stamps_ns[0], build.transforms(first, [("base_link", "laser", (*mount[:2], 0.0))]))
         scan_at = 0
         for stamp_ns, pose, twist in zip(odometry.stamps_ns, odometry.poses, odometry.twists, strict=True):
             stamp = stamp_ns / NANOSECONDS
@@ -362,7 +472,7 @@ def _write_bag(bag_dir, odometry, scans, max_ranges, offset, progress):
                 write("truth", stamp_ns, build.odometry(stamp, "map", "base_link", scan.robot_pose))
                 geometry = SimpleNamespace(
                     stamp=stamp,
-                    angle_min=scan.angle_min,
+                    angle_min=scan.angle_min + mount[2],
                     angle_increment=scan.angle_increment,
                     time_increment=0.0,
                     range_min=0.0,

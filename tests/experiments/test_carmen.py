@@ -14,6 +14,7 @@ from experiments.bags import replay_bag
 from experiments.carmen import CarmenFormatError, import_carmen
 from experiments.carmen.clock import monotonic_clock
 from experiments.carmen.log import CarmenLog, LaserMessage, Odometry
+from experiments.carmen.mapping import Beams, build_map, robot_path
 from experiments.carmen.odometry import rebuild_odometry
 from experiments.cli import EXIT_OK, EXIT_USAGE, main
 from experiments.metrics import path_length
@@ -140,6 +141,30 @@ def test_the_reader_yields_typed_records_with_the_lasers_geometry(tmp_path):
 
 
 @pytest.mark.parametrize(
+    ("count", "first_deg", "last_deg"),
+    [
+        (181, -90, 90),
+        (180, -90, 89),
+        (361, -90, 90),
+        (360, -90, 89.5),
+        (401, -50, 50),
+        (400, -50, 49.75),
+        (101, -50, 50),
+        (201, -50, 50),
+        (7, -90, 90),
+    ],
+)
+def test_an_old_laser_lines_beams_follow_the_sick_mode_its_count_of_readings_tells(
+    tmp_path, count, first_deg, last_deg
+):
+    # A 100-degree SICK scan (401 readings at 0.25 degree) starts at -50 degrees, not at CARMEN's reader's -90.
+    path = write_log(tmp_path / "old.log", [flaser((0.0, 0.0, 0.0), 1.0, [2.0] * count)])
+    (scan,) = CarmenLog(path).records()
+    assert scan.angle_min == pytest.approx(np.radians(first_deg), abs=1e-12)
+    assert scan.angle_min + (count - 1) * scan.angle_increment == pytest.approx(np.radians(last_deg), abs=1e-12)
+
+
+@pytest.mark.parametrize(
     ("content", "line", "expected"),
     [
         ("Some notes about the data set.\nNot a log.\n", 1, "expected a CARMEN message, an upper-case message name"),
@@ -172,10 +197,42 @@ def test_a_byte_that_is_not_utf8_is_reported_on_its_line(tmp_path, compress):
     )
 
 
+def test_a_last_line_cut_off_by_the_end_of_the_file_is_left_out_with_a_warning(tmp_path):
+    lines = corrected_log(loop_poses(8), 10.0 + np.arange(8))
+    cut = lines[-3][:40]  # the last scan's FLASER line, cut in its readings, with no end of line
+    path = tmp_path / "cut.log"
+    path.write_text("\n".join([*lines[:-3], cut]))
+    log = CarmenLog(path)
+    records = list(log.records())
+    assert log.cut_off_line == len(lines) - 2 and records[-1].line == len(lines) - 3
+    summary = import_carmen(path, tmp_path / "out")
+    assert summary.scans == 7
+    assert summary.warnings[-1] == f"{path}:{len(lines) - 2}: the file ends in the middle of this line, left out"
+    # A gzip stream that ends before its end marker: its complete lines are kept, the line it ends in is cut.
+    whole = gzip.compress(("\n".join(lines) + "\n").encode())
+    short = tmp_path / "short.log.gz"
+    short.write_bytes(whole[: len(whole) * 2 // 3])
+    log = CarmenLog(short)
+    records = list(log.records())
+    assert log.cut_off_line == records[-1].line + 1 and 10 < records[-1].line < len(lines)
+    # A malformed line that is not the last one still stops the read.
+    path.write_text("\n".join([*lines[:-3], cut, *lines[-2:]]) + "\n")
+    with pytest.raises(CarmenFormatError, match=rf"cut.log:{len(lines) - 2}: FLASER: expected 190 fields"):
+        list(CarmenLog(path).records())
+
+
 def test_a_log_without_a_front_laser_or_with_two_kinds_is_refused(tmp_path):
     odometry = odom((0.0, 0.0, 0.0), 1.0)
-    with pytest.raises(CarmenFormatError, match=r"no_laser.log:1: expected front-laser lines"):
+    with pytest.raises(CarmenFormatError, match=r"no_laser.log:1: expected front-laser lines .*, found none$"):
         import_carmen(write_log(tmp_path / "no_laser.log", [odometry]), tmp_path / "a")
+    rear = "RLASER 3 1.0 2.0 3.0 0 0 3.14 0 0 0 2.0 h 2.0"
+    raw = "RAWLASER1 0 -1.0 2.0 1.0 30.0 0.01 0 3 1.0 2.0 3.0 0 2.5 h 2.5"
+    with pytest.raises(CarmenFormatError) as error:
+        import_carmen(write_log(tmp_path / "other.log", [odometry, rear, raw, raw]), tmp_path / "c")
+    assert str(error.value).endswith(
+        "other.log:2: expected front-laser lines (FLASER or ROBOTLASER1), found none (only 2 RAWLASER1, 1 RLASER "
+        "lines: the rear laser's, or raw lines without a pose to map them from)"
+    )
     robot_laser = "ROBOTLASER1 0 -1.0 2.0 1.0 30.0 0.01 0 3 1.0 2.0 3.0 0 0 0 0 0 0 0 0 0 0 0 0 3.0 h 3.0"
     lines = [odometry, flaser((0.0, 0.0, 0.0), 2.0, [1.0] * 180), robot_laser]
     with pytest.raises(CarmenFormatError, match=r"mixed.log:3: expected FLASER lines only"):
@@ -265,6 +322,29 @@ def test_the_map_of_a_room_has_its_walls_and_free_space(tmp_path):
     assert summary.no_return_fraction == pytest.approx(8 / 180)
 
 
+def test_the_cells_the_robot_drove_through_are_free_whatever_the_beams_say():
+    # Three scans along y = 0.125 (a row of cell centres), the laser 0.3 m ahead: 0.8 m from the first to the second
+    # (joined), 2.1 m from the second to the third (not joined: it could cut a corner).
+    robot = np.array([[0.125, 0.125, 0.0], [0.925, 0.125, 0.0], [3.025, 0.125, 0.0]])
+    laser = compose(robot, np.array([0.3, 0.0, 0.0]))
+    path = robot_path(robot, laser)
+    np.testing.assert_allclose(path.starts[:, 0], [0.125, 0.925, 3.025, 0.125, 0.425])
+    np.testing.assert_allclose(path.ends[:, 0], [0.425, 1.225, 3.325, 0.925, 1.225])
+    assert not path.hits.any() and np.all(path.starts[:, 1] == 0.125) and np.all(path.ends[:, 1] == 0.125)
+    # One return (a person crossing, a stray reading) in the lane the robot drove down, seen from 2 m beside it.
+    stray = Beams(np.array([[0.675, 2.125]]), np.array([[0.675, 0.125]]), np.array([True]))
+    beams_only = build_map(stray, 0.05).grid()
+    col, row = beams_only.world_to_cell([0.675, 0.125])
+    assert beams_only.occupied[row, col]  # one hit in an otherwise unseen cell: occupied, on the robot's path
+    grid = build_map(stray, 0.05, path).grid()
+    # Free: the lane from the first robot position to the second laser position, 3 cells (0.15 m) to either side.
+    lane = np.array([[x, y] for x in np.arange(0.125, 1.23, 0.05) for y in 0.125 + np.array([-0.15, 0.0, 0.15])])
+    assert grid.is_free(lane).all() and grid.is_free(np.array([[3.025, 0.125], [3.325, 0.275]])).all()
+    for point in ([0.425, 0.325], [0.425, -0.075], [2.025, 0.125]):  # 4 cells beside it; between scans 2 and 3
+        col, row = grid.world_to_cell(point)
+        assert not grid.known[row, col], point
+
+
 def test_the_bag_replays_with_the_filter_following_the_reference(tmp_path):
     from rosbags.highlevel import AnyReader
 
@@ -291,6 +371,90 @@ def test_the_bag_replays_with_the_filter_following_the_reference(tmp_path):
     record = replay_bag(bag, grid, config, seed=0)
     errors = record.timeseries["error_xy_m"]
     assert errors.size == 60 and np.nanmax(errors) < 0.15 and np.sqrt(np.nanmean(errors**2)) < 0.06
+
+
+def raw_log(truth, stamps, true_poses):
+    """The lines of a raw log (no corrected poses, no resets) of a robot at poses ``truth`` ``(S, 3)``: its odometry
+    measures each step 5 % long and turns 0.02 rad more, its laser lines carry the odometry pose; with
+    ``true_poses``, a TRUEPOS line before each scan, as CARMEN's simulator writes them."""
+    lines, odometry = ["PARAM robot_frontlaser_offset 0.0 nohost 0"], truth[0]
+    for k, pose in enumerate(truth):
+        if k > 0:
+            step = relative(truth[k - 1], pose)
+            odometry = compose(odometry, np.array([1.05 * step[0], step[1], step[2] + 0.02]))
+        lines.append(odom(odometry, stamps[k]))
+        if true_poses:
+            (x, y, theta), (u, v, phi) = pose, odometry
+            lines.append(f"TRUEPOS {x:.6f} {y:.6f} {theta:.6f} {u:.6f} {v:.6f} {phi:.6f} {stamps[k]} h {stamps[k]}")
+        lines.append(flaser(odometry, stamps[k], room_ranges(pose)))
+    return lines
+
+
+def test_a_raw_log_is_scored_against_its_truepos_lines_or_refused_without_them(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    truth, stamps = loop_poses(16), 10.0 + 0.5 * np.arange(16)
+    log = write_log(tmp_path / "simulated.log", raw_log(truth, stamps, true_poses=True))
+    summary = import_carmen(log, tmp_path / "simulated")
+    assert summary.reference == "TRUEPOS lines" and summary.scans == 16
+    with AnyReader([tmp_path / "simulated" / "bag"]) as reader:
+        connection = next(c for c in reader.connections if c.topic == "/ground_truth")
+        reference = [
+            reader.deserialize(raw, connection.msgtype).pose.pose for _, _, raw in reader.messages([connection])
+        ]
+    np.testing.assert_allclose([[p.position.x, p.position.y] for p in reference], truth[:, :2], atol=2e-6)
+    grid = OccupancyGrid.from_yaml(tmp_path / "simulated" / "map.yaml")
+    walls = np.array(
+        [[3.0, 0.0], [-3.0, -0.5], [0.0, 2.0], [1.0, -2.0]]
+    )  # where the room's walls are, not the odometry's
+    for col, row in grid.world_to_cell(walls):
+        assert grid.occupied[row - 1 : row + 2, col - 1 : col + 2].any(), (col, row)
+    lines = raw_log(truth, stamps, true_poses=False)
+    lines[3:3] = [lines[1].replace(" 10.0 h 10.0", " 10.1 h 10.1")]  # standing still: an ODOM line like a reset
+    log = write_log(tmp_path / "raw.log", lines)
+    with pytest.raises(CarmenFormatError) as error:
+        import_carmen(log, tmp_path / "raw")
+    assert str(error.value).startswith(
+        f"{log}:3: expected corrected poses or TRUEPOS lines: every laser line's robot pose is the odometry's (within "
+        "0.000 m, an ODOM step being up to 0.7"
+    )
+    assert not (tmp_path / "raw").exists()
+
+
+def test_the_laser_mount_is_where_the_laser_lines_put_the_laser(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    # The laser 0.25 m ahead of the robot, 0.05 m to its left, turned 0.1 rad, in every FLASER line; the log's
+    # PARAM robot_frontlaser_offset says 0.
+    mount = np.array([0.25, 0.05, 0.1])
+    lines = []
+    for line in corrected_log(loop_poses(8), 10.0 + np.arange(8)):
+        if line.startswith("FLASER"):
+            tokens = line.split()
+            tokens[-9:-6] = (f"{v:.6f}" for v in compose(np.array(tokens[-6:-3], dtype=float), mount))
+            line = " ".join(tokens)
+        lines.append(line)
+    log = write_log(tmp_path / "mounted.log", lines)
+    summary = import_carmen(log, tmp_path / "out")
+    np.testing.assert_allclose(summary.laser_mount, mount, atol=2e-6)
+    assert summary.warnings[0] == (
+        f"{log}:2: PARAM robot_frontlaser_offset puts the laser 0 m ahead, the laser lines 0.25 m: the lines' mount "
+        "is used, as the map is built from their laser poses"
+    )
+    with AnyReader([tmp_path / "out" / "bag"]) as reader:
+        by_topic = {c.topic: c for c in reader.connections}
+        _, _, raw = next(reader.messages(connections=[by_topic["/tf_static"]]))
+        (transform,) = reader.deserialize(raw, by_topic["/tf_static"].msgtype).transforms
+        offset = transform.transform.translation
+        assert (transform.child_frame_id, offset.x, offset.y, transform.transform.rotation.w) == (
+            "laser",
+            pytest.approx(0.25, abs=2e-6),
+            pytest.approx(0.05, abs=2e-6),
+            1.0,
+        )
+        _, _, raw = next(reader.messages(connections=[by_topic["/scan"]]))
+        scan = reader.deserialize(raw, by_topic["/scan"].msgtype)
+        assert scan.angle_min == pytest.approx(-np.pi / 2 + 0.1, abs=2e-6)  # the turn, in the beams' angles
 
 
 def test_the_command_imports_and_refuses_bad_input(tmp_path, capsys):
