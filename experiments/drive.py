@@ -47,6 +47,12 @@ def _load_world_map(map_path, edits):
     return grid, wall_segments(grid)
 
 
+def physics_steps(duration, physics_hz):
+    """The physics steps a run of ``duration`` s takes at ``physics_hz``; the ``k``-th (from 0) begins at ``k /
+    physics_hz`` s, and a disturbance begins on the first step that begins at or after its start."""
+    return round(duration * physics_hz)
+
+
 def disturbance_generator(sim_seed):
     """The disturbances' generator (a crowd's people): ``SeedSequence(sim_seed).spawn(3)[2]``, a stream independent
     of the simulator's own two (lidar and odometry noise, the first two children of the same seed)."""
@@ -112,7 +118,7 @@ class ScenarioDrive:
     @property
     def steps(self):
         """Physics steps in the scenario's duration."""
-        return round(self.scenario.duration / self.sim.dt)
+        return physics_steps(self.scenario.duration, self.scenario.sim.physics_hz)
 
     def truth(self):
         """The true base_link pose now, ``(3,)``."""

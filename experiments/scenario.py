@@ -72,9 +72,11 @@ kidnap's ``to`` that puts the car's body in a wall or off the map, an obstacle w
 or that appears on the car at the start. In the filter's map: an initial estimate or a ``reinitialize`` pose that is
 not in a free cell (what the filter is told is a place the car could be), a waypoint in a wall (the route is drawn
 on the filter's map; a world edit across it is an experiment). Also refused: more beams per particle than the lidar
-has in the field of view the filter scores, a lidar of more than :data:`LIDAR_BEAM_LIMIT` beams, and particle
-snapshots that would outgrow :data:`PARTICLE_SNAPSHOT_LIMIT_MB`. A waypoint segment that crosses a wall is a
-:class:`ScenarioWarning`: the car will drive into it, which a collision experiment may want.
+has in the field of view the filter scores, a lidar of more than :data:`LIDAR_BEAM_LIMIT` beams, particle
+snapshots that would outgrow :data:`PARTICLE_SNAPSHOT_LIMIT_MB`, and a disturbance that starts after the run's last
+physics step begins (``duration_s`` less one step: it would never happen, yet the metrics would count it). A
+waypoint segment that crosses a wall is a :class:`ScenarioWarning`: the car will drive into it, which a collision
+experiment may want.
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ from experiments.disturbances import (
     disturbance_from_table,
     rectangle_from_table,
 )
-from experiments.drive import load_world_map
+from experiments.drive import EPSILON_S, load_world_map, physics_steps
 from experiments.drivers import DRIVERS, PurePursuitSettings
 from experiments.tables import (
     REQUIRED,
@@ -390,11 +392,13 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
     ]
     world = _world(top.section("world"), base_dir, map_path)
     top.finish()
+    last_step_s = (physics_steps(duration, sim.physics_hz) - 1) / sim.physics_hz
     for i, item in enumerate(disturbances):
-        if item.start > duration:
+        if item.start > last_step_s + EPSILON_S:
             raise ScenarioError(
                 f"{source}: disturbances[{i}].at_s: a {item.kind} at {item.start} s starts after the run ends "
-                f"(duration_s = {duration})"
+                f"(duration_s = {duration}; its last physics step begins at {last_step_s:g} s at sim.physics_hz = "
+                f"{sim.physics_hz:g}): it would never happen"
             )
     scan_period_s = 1.0 / sim.lidar.rate_hz
     if duration < scan_period_s:

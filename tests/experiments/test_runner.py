@@ -76,6 +76,20 @@ def test_kidnapping_moves_the_truth_but_not_the_odometry(write_scenario):
     assert record.disturbances == [{"kind": "kidnap", "start_s": 1.0, "end_s": 1.0}]
 
 
+def test_a_kidnap_on_the_last_physics_step_reaches_the_last_scan(write_scenario):
+    # 0.5 s at 200 Hz: the last step begins at 0.495 s; the scan at its end, 0.5 s, sees the car at x = 15 m.
+    extra = """
+        [[disturbances]]
+        kind = "kidnap"
+        at_s = 0.495
+        to = { x = 15.0, y = 0.0, theta_deg = 0.0 }
+    """
+    ts = run_episode(load_scenario(write_scenario(duration=0.5, extra=extra)), seed=0).timeseries
+    assert ts["t"][-1] == pytest.approx(0.5)
+    assert ts["true_x"][-1] == pytest.approx(15.0, abs=1e-3)
+    assert np.all(ts["true_x"][:-1] < 1.0)
+
+
 def test_steering_on_the_estimate_follows_the_path(write_scenario):
     path = write_scenario(duration=3.0)
     path.write_text(path.read_text().replace('kind = "pure_pursuit"', 'kind = "pure_pursuit"\nsteer_on = "estimate"'))

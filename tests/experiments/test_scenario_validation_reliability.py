@@ -319,7 +319,16 @@ def test_an_occlusion_of_the_whole_scan_and_a_reversed_one(write_scenario):
 
 def test_a_disturbance_after_the_end_names_its_at_s_and_the_duration(write_scenario):
     path = write_scenario(extra=BRAKE + disturbance("brake", at_s=9.0))
-    refused(path, "disturbances[1].at_s: a brake at 9.0 s starts after the run ends (duration_s = 3.0)")
+    refused(path, "disturbances[1].at_s: a brake at 9.0 s starts after the run ends (duration_s = 3.0;")
+
+
+def test_a_disturbance_after_the_last_physics_step_is_refused_and_one_on_it_is_not(write_scenario):
+    # 3 s at 200 Hz: steps begin at 0, 0.005, ..., 2.995 s; a start at 2.999 s or 3 s would never begin.
+    for at_s in (2.999, 3.0):
+        path = write_scenario(extra=disturbance("kidnap", at_s=at_s, to=FREE))
+        refused(path, f"disturbances[0].at_s: a kidnap at {at_s} s starts after the run ends", "begins at 2.995 s")
+    last_step = write_scenario(name="last", extra=disturbance("kidnap", at_s=2.995, to=FREE))
+    assert load_scenario(last_step).disturbances[0].start == 2.995
 
 
 @pytest.mark.parametrize(
