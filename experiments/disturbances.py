@@ -39,8 +39,9 @@ kind                      what happens
                           until ``duration_s`` (default: stays)
 ``crowd``                 ``count`` (6) people, circles of ``radius_m`` (0.25), walk at ``speed_mps`` (1.2) in
                           ``region``, turning at its edges, at walls and at each other and stepping out of the
-                          car's way; placed from the run's disturbance stream; gone after ``duration_s``
-                          (default: stay)
+                          car's way; placed from the run's disturbance stream (those that find no room, the
+                          car being in the way, stay out, with a warning); gone after ``duration_s`` (default:
+                          stay)
 ========================  ==================================================================================
 
 The world can also differ from the filter's map from the start: see the ``[world]`` section of a scenario
@@ -97,7 +98,7 @@ class Disturbance:
 
     def begin(self, run):
         """Called once at ``start`` with the running :class:`~experiments.drive.ScenarioDrive` (``run.sim``,
-        ``run.truth()``, ``run.reinitialize(pose, std)``)."""
+        ``run.truth()``, ``run.reinitialize(pose, std)``, ``run.warn(message)``)."""
 
     def finish(self, run):
         """Called once at ``end``."""
@@ -273,12 +274,40 @@ def clearance(grid, points):
     return np.where(inside, grid.distance_field[row, col] - math.sqrt(2.0) * grid.resolution, -math.inf)
 
 
+def place_people(grid, region, count, radius, rng, car=None):
+    """Places for up to ``count`` people, circles of ``radius`` (m), drawn uniformly over ``region`` from ``rng``.
+
+    Each is clear of the walls of ``grid`` (:func:`clearance`) and of the people placed before it and, when ``car``
+    ``(centre (2,), reach)`` is given, farther than ``reach`` (m) from the car's centre. The first person that finds
+    no place in :data:`CROWD_PLACEMENT_TRIES` draws ends the placement: the region is full.
+
+    Returns
+    -------
+    ndarray, shape (K, 2)
+        Map frame, m; ``K < count`` when the region is full, 0 when it is narrower than ``2 * radius``.
+    """
+    placed = []
+    if min(region.length, region.width) >= 2 * radius:
+        for _ in range(count):
+            for _ in range(CROWD_PLACEMENT_TRIES):
+                point = region.sample(1, rng, margin=radius)[0]
+                fits = clearance(grid, point[None])[0] > radius
+                fits = fits and (car is None or np.hypot(*(point - car[0])) > car[1])
+                if fits and all(np.hypot(*(point - other)) > 2 * radius for other in placed):
+                    placed.append(point)
+                    break
+            else:
+                break
+    return np.array(placed, dtype=float).reshape(-1, 2)
+
+
 @dataclass(frozen=True)
 class Crowd(Disturbance):
     """``crowd``: people walking in a region, kinematic circles that the car hits and the lidar sees.
 
     At ``start`` ``count`` people are placed uniformly at random in ``region`` where they fit (clear of walls, each
-    other and the car) with random headings, from the run's disturbance stream (``run.rng``). Every
+    other and the car: :func:`place_people`) with random headings, from the run's disturbance stream
+    (``run.rng``); if the region is full before all are placed, the rest stay out, with a warning (``run.warn``). Every
     :data:`CROWD_STEER_PERIOD_S` each one looks :data:`CROWD_LOOKAHEAD_S` ahead: one in the moving car's lane within
     :data:`CROWD_YIELD_AHEAD_M` ahead of its front steps sideways out of it (or stands, if it cannot); one whose
     path leaves the region, meets a wall or closes in on another person or the car turns back in a random
@@ -305,9 +334,22 @@ class Crowd(Disturbance):
         """The obstacle names of the people."""
         return [f"{self.name}.{k}" for k in range(self.count)]
 
+    def car_reach(self, car):
+        """How close a person's centre may come to the centre of the car's body (``car``: CarParams), m."""
+        return math.hypot(car.length, car.width) / 2 + self.radius + CROWD_CLEARANCE_M
+
     def begin(self, run):
-        positions, headings = self._place(run)
-        for person, position, heading in zip(self.people, positions, headings, strict=True):
+        centre, _, _, car = self._car(run)
+        positions = place_people(
+            run.sim.grid, self.region, self.count, self.radius, run.rng, (centre, self.car_reach(car))
+        )
+        if len(positions) < self.count:
+            run.warn(
+                f"crowd {self.name}: room for only {len(positions)} of its {self.count} people of radius "
+                f"{self.radius} m in {self.region}, clear of the walls, each other and the car; the others stay out"
+            )
+        headings = run.rng.uniform(-math.pi, math.pi, len(positions))
+        for person, position, heading in zip(self.people[: len(positions)], positions, headings, strict=True):
             velocity = (self.speed * math.cos(heading), self.speed * math.sin(heading), 0.0)
             run.sim.add_obstacle(Obstacle(person, (*position, 0.0), radius=self.radius, velocity=velocity))
 
@@ -320,10 +362,13 @@ class Crowd(Disturbance):
             return
         world = run.sim.world
         poses, velocities = world.obstacle_poses(), world.obstacle_velocities()
-        positions = np.array([poses[p][:2] for p in self.people])
-        old = np.array([velocities[p] for p in self.people])
+        people = [p for p in self.people if p in poses]  # those placed
+        if not people:
+            return
+        positions = np.array([poses[p][:2] for p in people])
+        old = np.array([velocities[p] for p in people])
         new = self._steer(run, positions, old)
-        for person, before, after in zip(self.people, old, new, strict=True):
+        for person, before, after in zip(people, old, new, strict=True):
             if not np.array_equal(before, after):
                 world.set_obstacle_velocity(person, after)
 
@@ -333,26 +378,6 @@ class Crowd(Disturbance):
         car = run.sim.config.car
         forward = np.array([math.cos(truth.pose[2]), math.sin(truth.pose[2])])
         return truth.pose[:2] + car.body_ahead_of_rear_axle * forward, forward, truth.velocity[0], car
-
-    def _place(self, run):
-        """Positions ``(count, 2)`` and headings ``(count,)`` of the people at the start; ValueError if they do not
-        fit."""
-        centre, _, _, car = self._car(run)
-        car_reach = math.hypot(car.length, car.width) / 2 + self.radius + CROWD_CLEARANCE_M
-        placed = []
-        for _ in range(self.count):
-            for _ in range(CROWD_PLACEMENT_TRIES):
-                point = self.region.sample(1, run.rng, margin=self.radius)[0]
-                fits = clearance(run.sim.grid, point[None])[0] > self.radius
-                fits = fits and np.hypot(*(point - centre)) > car_reach
-                if fits and all(np.hypot(*(point - other)) > 2 * self.radius for other in placed):
-                    placed.append(point)
-                    break
-            else:
-                raise ValueError(
-                    f"crowd {self.name}: no room for {self.count} people of radius {self.radius} m in {self.region}"
-                )
-        return np.array(placed), run.rng.uniform(-math.pi, math.pi, self.count)
 
     def _clear(self, run, positions, velocities, car_centre, car_reach):
         """Whether each person ``(K,)`` may walk on at its velocity: where it gets to in the look-ahead stays in the
@@ -371,7 +396,7 @@ class Crowd(Disturbance):
         """The people's velocities ``(K, 2)`` for the next step (see the class docstring)."""
         centre, forward, car_speed, car = self._car(run)
         left = np.array([-forward[1], forward[0]])
-        car_reach = math.hypot(car.length, car.width) / 2 + self.radius + CROWD_CLEARANCE_M
+        car_reach = self.car_reach(car)
         offset = positions - centre
         along = np.sign(car_speed) * (offset @ forward)  # ahead of the car's centre, the way it moves
         across = offset @ left

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 
 import numpy as np
 
@@ -81,6 +82,9 @@ class ScenarioDrive:
     reinitialize : callable, optional
         ``reinitialize(pose, std)``, what a ``reinitialize`` disturbance does (the runner reinitialises its filter,
         the bridge publishes /initialpose).
+    warn : callable, optional
+        ``warn(time, message)``: a disturbance could not do all it was asked (time in s); the runner keeps it in
+        ``events.json``, the bridge logs it. Without it, a :class:`RuntimeWarning`.
 
     Attributes
     ----------
@@ -96,7 +100,7 @@ class ScenarioDrive:
         The disturbances under way.
     """
 
-    def __init__(self, scenario, sim_seed, estimate=None, reinitialize=None):
+    def __init__(self, scenario, sim_seed, estimate=None, reinitialize=None, warn=None):
         self.scenario = scenario
         self.grid = load_world_map(scenario.map_path)[0]
         self.world_grid, segments = load_world_map(scenario.world.map_path, scenario.world.edits)
@@ -109,6 +113,7 @@ class ScenarioDrive:
             raise ValueError("the driver steers on the estimate: pass estimate=")
         self._estimate = estimate if steer_on_estimate else None
         self._reinitialize = reinitialize
+        self._warn = warn
         self._pending = list(scenario.disturbances)
         self.active = []
         self._control_every = max(1, round(1.0 / (scenario.driver.control_hz * self.sim.dt)))
@@ -128,6 +133,13 @@ class ScenarioDrive:
         """Called by a ``reinitialize`` disturbance; passed on to the owner's callback."""
         if self._reinitialize is not None:
             self._reinitialize(np.asarray(pose, dtype=float), np.asarray(std, dtype=float))
+
+    def warn(self, message):
+        """Called by a disturbance that could not do all it was asked; passed on to the owner's callback."""
+        if self._warn is None:
+            warnings.warn(f"t={self.sim.time:.3f} s: {message}", RuntimeWarning, stacklevel=2)
+        else:
+            self._warn(self.sim.time, message)
 
     def step(self):
         """One physics step: disturbances begin and end, the driver is asked (at its rate), the world moves.

@@ -137,7 +137,12 @@ def run_episode(scenario, seed=None, progress=None, listener=None):
         localizer.on_initial_pose(pose, covariance, nanoseconds(drive.sim.time))
         listener.initialized(drive.sim.time, pose, covariance)
 
-    drive = ScenarioDrive(scenario, sim_seed, estimate=lambda: localizer.filter.estimate(), reinitialize=reinitialize)
+    def warn(time_s, message):
+        warnings.append({"t": time_s, "source": "disturbances", "message": message})
+
+    drive = ScenarioDrive(
+        scenario, sim_seed, estimate=lambda: localizer.filter.estimate(), reinitialize=reinitialize, warn=warn
+    )
     sim = drive.sim
     localizer = Localizer(drive.grid, scenario.filter, np.random.default_rng(filter_seed))
     start = np.array(scenario.start_pose)

@@ -69,14 +69,15 @@ run as ``scenario.resolved.toml``. The top-level ``map`` is the filter's; the si
 Reading a scenario also loads its maps (as the run will: :func:`experiments.drive.load_world_map`, cached) and
 refuses, before anything is simulated, what would fail or mean nothing later. In the world: a start pose or a
 kidnap's ``to`` that puts the car's body in a wall or off the map, an obstacle whose centre is not in a free cell
-or that appears on the car at the start. In the filter's map: an initial estimate or a ``reinitialize`` pose that is
-not in a free cell (what the filter is told is a place the car could be), a waypoint in a wall (the route is drawn
-on the filter's map; a world edit across it is an experiment). Also refused: more beams per particle than the lidar
-has in the field of view the filter scores, a lidar of more than :data:`LIDAR_BEAM_LIMIT` beams, particle
-snapshots that would outgrow :data:`PARTICLE_SNAPSHOT_LIMIT_MB`, and a disturbance that starts after the run's last
-physics step begins (``duration_s`` less one step: it would never happen, yet the metrics would count it). A
-waypoint segment that crosses a wall is a :class:`ScenarioWarning`: the car will drive into it, which a collision
-experiment may want.
+or that appears on the car at the start, a crowd whose region has no room for its people (a trial placement,
+:data:`CROWD_TRIAL_SEED`, clear of the walls and, for a crowd at ``at_s = 0``, of the car). In the filter's map: an
+initial estimate or a ``reinitialize`` pose that is not in a free cell (what the filter is told is a place the car
+could be), a waypoint in a wall (the route is drawn on the filter's map; a world edit across it is an experiment).
+Also refused: more beams per particle than the lidar has in the field of view the filter scores, a lidar of more
+than :data:`LIDAR_BEAM_LIMIT` beams, particle snapshots that would outgrow :data:`PARTICLE_SNAPSHOT_LIMIT_MB`, and a
+disturbance that starts after the run's last physics step begins (``duration_s`` less one step: it would never
+happen, yet the metrics would count it). A waypoint segment that crosses a wall is a :class:`ScenarioWarning`: the
+car will drive into it, which a collision experiment may want.
 """
 
 from __future__ import annotations
@@ -91,10 +92,12 @@ import numpy as np
 import tomli_w
 
 from experiments.disturbances import (
+    Crowd,
     Kidnap,
     ObstacleAppears,
     Reinitialize,
     disturbance_from_table,
+    place_people,
     rectangle_from_table,
 )
 from experiments.drive import EPSILON_S, load_world_map, physics_steps
@@ -126,6 +129,10 @@ PARTICLE_SNAPSHOT_LIMIT_MB = 1000.0
 
 SNAPSHOT_BYTES_PER_PARTICLE = 3 * 4
 """A snapshot keeps each particle as three float32."""
+
+CROWD_TRIAL_SEED = 0
+"""Seed of the trial placement that checks a crowd's region has room for its people; the run places them anew from
+its own disturbance stream, and should the region be full sooner, leaves the rest out with a warning."""
 
 LIDAR_BEAM_LIMIT = 100_000
 """The most beams a scenario's simulated lidar may have: about 90 times the 1081 of the UST-10LX and the UST-30LX,
@@ -548,6 +555,8 @@ def _check_disturbance(source, key, known, real, car, start_pose, item):
         _check_car_pose(source, f"{key}.to", real, car, item.to)
     elif isinstance(item, Reinitialize) and item.pose is not None:
         _check_guess(source, f"{key}.pose", known, np.array(item.pose))
+    elif isinstance(item, Crowd):
+        _check_crowd(source, key, real, car, start_pose, item)
     elif isinstance(item, ObstacleAppears):
         obstacle = item.obstacle
         pose = obstacle.pose
@@ -566,6 +575,23 @@ def _check_disturbance(source, key, known, real, car, start_pose, item):
                 f"stands at the start pose when the obstacle appears (at_s = 0), got {_pose_text(pose)} ({shape}), "
                 "on the car"
             )
+
+
+def _check_crowd(source, key, real, car, start_pose, crowd):
+    """ScenarioError unless a trial placement (:data:`CROWD_TRIAL_SEED`) fits all of a crowd's people in its region,
+    clear of the world's walls and, when the crowd is there from the start, of the car at its start pose."""
+    body = _car_body(car, start_pose)
+    at_start = ((body.x, body.y), crowd.car_reach(car)) if crowd.start == 0.0 else None
+    rng = np.random.default_rng(CROWD_TRIAL_SEED)
+    fits = len(place_people(real.grid, crowd.region, crowd.count, crowd.radius, rng, at_start))
+    if fits < crowd.count:
+        clear_of = "the walls and the car at the start pose" if at_start else "the walls"
+        raise ScenarioError(
+            f"{source}: {key}.count: expected a crowd that fits in its region, got {crowd.count} people of radius_m = "
+            f"{crowd.radius:g}, of whom {fits} found room in the region (x = {crowd.region.x:g} m, y = "
+            f"{crowd.region.y:g} m, length_m = {crowd.region.length:g}, width_m = {crowd.region.width:g}), clear of "
+            f"{clear_of} in {real.label}"
+        )
 
 
 def _beams_to_score(lidar, field_of_view):

@@ -153,6 +153,7 @@ class SimulatorBridge(ParameterizedNode):
                 seed_streams(settings.seed)[0],
                 estimate=self._steering_pose,
                 reinitialize=self._send_reinitialize,
+                warn=lambda time_s, message: self._log.warning(f"t={time_s:.3f} s: {message}"),
             )
         except ValueError as exc:  # a start pose in a wall, say
             raise ParameterError(f"parameter 'scenario': {scenario.source}: {exc}") from None

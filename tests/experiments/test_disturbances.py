@@ -227,6 +227,30 @@ def test_a_crowd_walks_in_its_region_in_free_space_out_of_the_cars_way():
     sim.close()
 
 
+@pytest.mark.parametrize(("width", "placed"), [(0.5, 1), (0.4, 0)])
+def test_a_crowd_too_many_for_its_region_places_those_that_fit_and_warns(width, placed):
+    # Radius 0.25 m in a region 1 m long: the centres lie on a segment 0.5 m long (width 0.5 m) or nowhere
+    # (width 0.4 m), and two people need more than 0.5 m between centres, so one fits, or none.
+    sim = Simulator(box_room(8.0), start_pose=(-3.0, 1.5, 0.0))
+    said = []
+    run = SimpleNamespace(sim=sim, rng=np.random.default_rng(3), warn=said.append)
+    region = {"x": 1.0, "y": -1.0, "length_m": 1.0, "width_m": width}
+    crowd = build({"kind": "crowd", "at_s": 0.0, "count": 3, "radius_m": 0.25, "region": region})
+    crowd.begin(run)
+    assert sorted(sim.world.obstacles) == crowd.people[:placed]
+    (message,) = said
+    assert message.startswith(f"crowd crowd0: room for only {placed} of its 3 people of radius 0.25 m in Rectangle(")
+    for _ in range(40):
+        crowd.update(run, sim.time)
+        sim.step()
+    if placed:
+        x, y, _ = sim.world.obstacle_poses()["crowd0.0"]
+        assert abs(x - 1.0) <= 0.25 + 1e-9 and y == pytest.approx(-1.0)
+    crowd.finish(run)
+    assert sim.world.obstacles == {}
+    sim.close()
+
+
 def test_a_crowd_is_the_same_for_the_same_run_seed():
     table = {
         "map": "basement_loop",

@@ -90,6 +90,24 @@ def test_a_kidnap_on_the_last_physics_step_reaches_the_last_scan(write_scenario)
     assert np.all(ts["true_x"][:-1] < 1.0)
 
 
+def test_a_crowd_with_no_room_beside_the_car_is_left_out_with_a_warning_in_the_record(write_scenario):
+    # The one person's centre must lie on y = 0 within 0.25 m of x = 0.8 (a region 0.5 m wide for radius 0.25 m):
+    # room when the scenario is read, but at 0.5 s the car's body centre (x = 0.83 m) is within its reach (0.88 m).
+    extra = """
+        [[disturbances]]
+        kind = "crowd"
+        at_s = 0.5
+        count = 1
+        radius_m = 0.25
+        region = { x = 0.8, y = 0.0, length_m = 1.0, width_m = 0.5 }
+    """
+    record = run_episode(load_scenario(write_scenario(duration=1.0, extra=extra)), seed=0)
+    (warning,) = [w for w in record.warnings if w["source"] == "disturbances"]
+    assert warning["t"] == pytest.approx(0.5)
+    assert warning["message"].startswith("crowd crowd0: room for only 0 of its 1 people of radius 0.25 m")
+    assert len(record.timeseries["t"]) == 40  # the run went on to its end
+
+
 def test_steering_on_the_estimate_follows_the_path(write_scenario):
     path = write_scenario(duration=3.0)
     path.write_text(path.read_text().replace('kind = "pure_pursuit"', 'kind = "pure_pursuit"\nsteer_on = "estimate"'))

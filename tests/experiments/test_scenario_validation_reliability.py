@@ -8,6 +8,7 @@ hallway is free from y = -1.1 m to 1.1 m, (10, 5) lies in the block between the 
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -312,6 +313,25 @@ def test_an_occlusion_of_the_whole_scan_and_a_reversed_one(write_scenario):
         write_scenario(name="reversed", extra=reversed_),
         "disturbances[0].to_deg: expected an angle above from_deg, got -10.0",
     )
+
+
+@pytest.mark.parametrize(
+    ("at_s", "region", "count", "most", "clear_of"),
+    [
+        (1.0, "{ x = 1000.0, y = 0.0, length_m = 3.0, width_m = 2.0 }", 3, 0, "clear of the walls in the world's"),
+        (1.0, "{ x = 10.0, y = 0.0, length_m = 3.0, width_m = 0.4 }", 3, 0, "clear of the walls in the world's"),
+        # 1 m x 2.2 m of hallway holds at most 11 disjoint circles of radius 0.25 m (its area over one's).
+        (0.0, "{ x = 0.5, y = 0.0, length_m = 1.0, width_m = 2.2 }", 40, 11, "clear of the walls and the car at"),
+    ],
+)
+def test_a_crowd_without_room_in_its_region_is_refused(write_scenario, at_s, region, count, most, clear_of):
+    path = write_scenario(extra=disturbance("crowd", at_s=at_s, count=count, radius_m=0.25, region=region))
+    expected = f"disturbances[0].count: expected a crowd that fits in its region, got {count} people of radius_m = 0.25"
+    message = refused(path, expected, clear_of)
+    assert int(re.search(r"of whom (\d+) found room", message)[1]) <= most
+    hallway = "{ x = 10.0, y = 0.0, length_m = 6.0, width_m = 2.2 }"
+    room = write_scenario(name="room", extra=disturbance("crowd", at_s=at_s, count=3, region=hallway))
+    assert load_scenario(room).disturbances[0].count == 3
 
 
 # The disturbances' other cross-field check names both keys.
