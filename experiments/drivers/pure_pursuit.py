@@ -63,7 +63,8 @@ class PurePursuitSettings:
 
     @classmethod
     def from_table(cls, reader, base_dir):
-        """Read ``waypoints`` (or ``path``, a CSV file of ``x,y`` rows relative to ``base_dir``) and the rest."""
+        """Read ``waypoints`` (or ``path``, a CSV file of ``x,y`` rows relative to ``base_dir``) and the rest; a route
+        shorter than :data:`PATH_SPACING_M` (all its points in one place) is refused: it has no points to follow."""
         path = reader.string("path", None)
         if path is not None:
             if "waypoints" in reader.table:
@@ -71,7 +72,7 @@ class PurePursuitSettings:
             waypoints = read_path_file(Path(base_dir) / path, f"{reader.source}: {reader.key_path('path')}")
         else:
             waypoints = reader.points("waypoints")
-        return cls(
+        settings = cls(
             waypoints=waypoints,
             speed=reader.number("speed_mps", cls.speed, positive=True),
             lookahead=reader.number("lookahead_m", cls.lookahead, positive=True),
@@ -82,6 +83,20 @@ class PurePursuitSettings:
             max_acceleration=reader.number("max_acceleration_mps2", cls.max_acceleration, positive=True),
             loop=reader.boolean("loop", cls.loop),
         )
+        if settings.length_m < PATH_SPACING_M:
+            reader.fail(
+                "waypoints" if path is None else "path",
+                f"a route at least {PATH_SPACING_M:g} m long (the driver follows points every {PATH_SPACING_M:g} m "
+                "along it)",
+                [list(point) for point in waypoints],
+            )
+        return settings
+
+    @property
+    def length_m(self):
+        """The route's length through the waypoints, closed if ``loop``, m."""
+        corners = np.array(self.waypoints + self.waypoints[:1] if self.loop else self.waypoints)
+        return float(np.hypot(*np.diff(corners, axis=0).T).sum())
 
 
 def read_path_file(path, what):
@@ -140,8 +155,7 @@ class PurePursuit:
         self.path = densify(settings.waypoints, settings.loop)
         steps = np.hypot(*np.diff(self.path, axis=0).T)
         self.spacing_m = float(np.mean(steps))
-        closing = float(np.hypot(*(self.path[0] - self.path[-1]))) if settings.loop else 0.0
-        self.length_m = float(np.sum(steps)) + closing
+        self.length_m = settings.length_m
         self.speed_profile = speed_profile(self.path, settings, self.spacing_m)
         self._search_points = round(SEARCH_AHEAD_M / self.spacing_m)
         self._goal_points = round(3 * settings.lookahead / self.spacing_m)

@@ -232,6 +232,20 @@ def test_a_looped_route_is_checked_on_its_closing_segment_and_a_path_file_by_its
     )
 
 
+def test_a_route_shorter_than_the_drivers_point_spacing_is_refused(write_scenario, tmp_path):
+    # 0.03 m there: too short open, 0.06 m there and back when looped; a path file is named by its key.
+    path = write_scenario()
+    text = path.read_text()
+    for route, loop in (("[[1.0, 0.0], [1.0, 0.0]]", "true"), ("[[1.0, 0.0], [1.03, 0.0]]", "false")):
+        path.write_text(text.replace("[[0.0, 0.0], [25.0, 0.0]]", route).replace("loop = false", f"loop = {loop}"))
+        refused(path, "driver.waypoints: expected a route at least 0.05 m long", f"got {route}")
+    path.write_text(text.replace("[[0.0, 0.0], [25.0, 0.0]]", "[[1.0, 0.0], [1.03, 0.0]]").replace("false", "true"))
+    assert load_scenario(path).driver.settings.length_m == pytest.approx(0.06)
+    (tmp_path / "still.csv").write_text("x,y\n2.0,0.0\n2.0,0.0\n")
+    path.write_text(text.replace("waypoints = [[0.0, 0.0], [25.0, 0.0]]", 'path = "still.csv"'))
+    refused(path, "driver.path: expected a route at least 0.05 m long", "got [[2.0, 0.0], [2.0, 0.0]]")
+
+
 def test_a_route_along_the_hallways_loads_without_a_warning(write_scenario):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
