@@ -69,15 +69,15 @@ run as ``scenario.resolved.toml``. The top-level ``map`` is the filter's; the si
 Reading a scenario also loads its maps (as the run will: :func:`experiments.drive.load_world_map`, cached) and
 refuses, before anything is simulated, what would fail or mean nothing later. In the world: a start pose or a
 kidnap's ``to`` that puts the car's body in a wall or off the map, an obstacle whose centre is not in a free cell
-or that appears on the car at the start, a crowd whose region has no room for its people (a trial placement,
-:data:`CROWD_TRIAL_SEED`, clear of the walls and, for a crowd at ``at_s = 0``, of the car). In the filter's map: an
-initial estimate or a ``reinitialize`` pose that is not in a free cell (what the filter is told is a place the car
-could be), a waypoint in a wall (the route is drawn on the filter's map; a world edit across it is an experiment).
-Also refused: more beams per particle than the lidar has in the field of view the filter scores, a lidar of more
-than :data:`LIDAR_BEAM_LIMIT` beams, particle snapshots that would outgrow :data:`PARTICLE_SNAPSHOT_LIMIT_MB`, and a
-disturbance that starts after the run's last physics step begins (``duration_s`` less one step: it would never
-happen, yet the metrics would count it). A waypoint segment that crosses a wall is a :class:`ScenarioWarning`: the
-car will drive into it, which a collision experiment may want.
+or that appears on the car at the start, two obstacles (or people of crowds) of one name, a crowd whose region has
+no room for its people (a trial placement, :data:`CROWD_TRIAL_SEED`, clear of the walls and, for a crowd at
+``at_s = 0``, of the car). In the filter's map: an initial estimate or a ``reinitialize`` pose that is not in a
+free cell (what the filter is told is a place the car could be), a waypoint in a wall (the route is drawn on the
+filter's map; a world edit across it is an experiment). Also refused: more beams per particle than the lidar has in
+the field of view the filter scores, a lidar of more than :data:`LIDAR_BEAM_LIMIT` beams, particle snapshots that
+would outgrow :data:`PARTICLE_SNAPSHOT_LIMIT_MB`, and a disturbance that starts after the run's last physics step
+begins (``duration_s`` less one step: it would never happen, yet the metrics would count it). A waypoint segment
+that crosses a wall is a :class:`ScenarioWarning`: the car will drive into it, which a collision experiment may want.
 """
 
 from __future__ import annotations
@@ -424,6 +424,7 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
     _check_route(source, top.resolved["driver"], known, driver.settings)
     for i, item in enumerate(disturbances):
         _check_disturbance(source, f"disturbances[{i}]", known, real, sim.car, start_pose, item)
+    _check_obstacle_names(source, disturbances)
     return Scenario(
         name=name,
         description=description,
@@ -575,6 +576,26 @@ def _check_disturbance(source, key, known, real, car, start_pose, item):
                 f"stands at the start pose when the obstacle appears (at_s = 0), got {_pose_text(pose)} ({shape}), "
                 "on the car"
             )
+
+
+def _check_obstacle_names(source, disturbances):
+    """ScenarioError for two disturbances whose obstacles share a name: the world keeps one obstacle per name, so the
+    later one would replace the earlier, and the earlier's end would take the later one away."""
+    owners = {}
+    for i, item in enumerate(disturbances):
+        if isinstance(item, ObstacleAppears):
+            own, names = item.obstacle.name, [item.obstacle.name]
+        elif isinstance(item, Crowd):
+            own, names = item.name, item.people
+        else:
+            continue
+        for name in names:
+            if name in owners:
+                raise ScenarioError(
+                    f"{source}: disturbances[{i}].name: expected a name no other disturbance's obstacles take, got "
+                    f"{own!r}, which puts an obstacle {name!r} in the world as disturbances[{owners[name]}] does"
+                )
+            owners[name] = i
 
 
 def _check_crowd(source, key, real, car, start_pose, crowd):

@@ -294,6 +294,32 @@ def test_an_obstacle_that_appears_on_the_car_at_the_start_is_refused(write_scena
     assert "at_s = 0" in message and message.endswith(f"({shape.replace(chr(10), ', ')}), on the car")
 
 
+def test_obstacles_that_share_a_name_are_refused_naming_both(write_scenario):
+    # The world keeps one obstacle per name: the second "box" replaced the first at 2 s, and the first's end at 3 s
+    # took the second away; a crowd "people" puts "people.0" and "people.1" in the world.
+    box = disturbance("obstacle", at_s=1.0, duration_s=2.0, name='"box"', pose=FREE, radius_m=0.2)
+    again = disturbance("obstacle", at_s=2.0, name='"box"', pose="{ x = 20.0, y = 0.0 }", radius_m=0.2)
+    refused(
+        write_scenario(extra=box + again),
+        "disturbances[1].name: expected a name no other disturbance's obstacles take, got 'box', which puts an "
+        "obstacle 'box' in the world as disturbances[0] does",
+    )
+    crowd = disturbance(
+        "crowd", at_s=1.0, count=2, name='"people"', region="{ x = 20.0, y = 0.0, length_m = 4.0, width_m = 2.2 }"
+    )
+    person = disturbance("obstacle", at_s=2.0, name='"people.1"', pose=FREE, radius_m=0.2)
+    refused(
+        write_scenario(name="crowd", extra=crowd + person),
+        "disturbances[1].name:",
+        "in the world as disturbances[0] does",
+    )
+    default_names = disturbance("obstacle", at_s=1.0, pose=FREE, radius_m=0.2) * 2  # obstacle0 and obstacle1
+    assert [d.obstacle.name for d in load_scenario(write_scenario(name="ok", extra=default_names)).disturbances] == [
+        "obstacle0",
+        "obstacle1",
+    ]
+
+
 def test_an_obstacle_beside_the_car_or_after_the_start_is_accepted(write_scenario):
     # A 0.2 m circle at y = 0.36 m misses the body's side by 5 mm; the diamond's box around it (x from 0.41 m, y from
     # 0.12 m) overlaps the body's front left corner, the diamond does not (it is 0.205 m away in |dx| + |dy|).
