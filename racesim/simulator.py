@@ -34,7 +34,10 @@ class SimConfig:
         Fixed physics rate, 200 Hz or more.
     car : CarParams
     lidar : LidarConfig
+        Its ``rate_hz`` at most ``physics_hz``.
     vesc : VescConfig
+        Its ``rate_hz`` at most ``physics_hz``: the simulator takes at most one scan and one odometry message a
+        physics step, so a faster sensor would silently run at the physics rate.
     """
 
     physics_hz: float = 200.0
@@ -45,6 +48,12 @@ class SimConfig:
     def __post_init__(self):
         if not self.physics_hz >= 200.0:
             raise ValueError(f"physics_hz: expected 200 Hz or more, got {self.physics_hz!r}")
+        for key, rate in (("lidar.rate_hz", self.lidar.rate_hz), ("vesc.rate_hz", self.vesc.rate_hz)):
+            if rate > self.physics_hz:
+                raise ValueError(
+                    f"{key}: expected at most physics_hz ({self.physics_hz:g} Hz), the simulator measures at most once "
+                    f"a physics step, got {rate!r}"
+                )
 
 
 def _noise_generators(seed):

@@ -12,6 +12,7 @@ from racesim.car import GRAVITY, RSS
 from racesim.lidar import LidarConfig
 from racesim.messages import Collision, LaserScan, Odometry
 from racesim.simulator import SimConfig, Simulator
+from racesim.vesc import VescConfig
 from racesim.world import FrictionPatch, Obstacle, Rectangle, World
 
 NOISE_FREE = LidarConfig(sigma_hit_m=0.0, p_short=0.0, p_dropout=0.0, p_random=0.0)
@@ -40,6 +41,19 @@ def test_sensors_keep_their_rates_on_one_clock(sim):
     assert len(odometry) == 100 and len(scans) == 80
     assert stamps == sorted(stamps)
     assert sim.time == pytest.approx(2.0)
+
+
+def test_a_sensor_faster_than_the_physics_is_refused_and_one_as_fast_measures_every_step(room):
+    # At 500 Hz on 200 Hz physics the lidar scanned once a step, 200 times a second, not 500.
+    with pytest.raises(ValueError, match=r"lidar.rate_hz: expected at most physics_hz \(200 Hz\).*got 500.0"):
+        SimConfig(lidar=LidarConfig(rate_hz=500.0, sweep_time=0.002))
+    with pytest.raises(ValueError, match=r"vesc.rate_hz: expected at most physics_hz \(400 Hz\).*got 401.0"):
+        SimConfig(physics_hz=400.0, vesc=VescConfig(rate_hz=401.0))
+    config = SimConfig(lidar=LidarConfig(rate_hz=200.0, sweep_time=0.005), vesc=VescConfig(rate_hz=200.0))
+    simulator = Simulator(room, config, start_pose=(-2.0, 0.0, 0.0))
+    events = simulator.advance(0.5)
+    simulator.close()
+    assert sum(isinstance(e, LaserScan) for e in events) == sum(isinstance(e, Odometry) for e in events) == 100
 
 
 def test_same_seed_same_run_bit_for_bit(room):
