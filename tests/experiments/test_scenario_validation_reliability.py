@@ -8,6 +8,7 @@ hallway is free from y = -1.1 m to 1.1 m, (10, 5) lies in the block between the 
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -231,6 +232,20 @@ def test_a_looped_route_is_checked_on_its_closing_segment_and_a_path_file_by_its
     )
 
 
+def test_a_route_shorter_than_the_drivers_point_spacing_is_refused(write_scenario, tmp_path):
+    # 0.03 m there: too short open, 0.06 m there and back when looped; a path file is named by its key.
+    path = write_scenario()
+    text = path.read_text()
+    for route, loop in (("[[1.0, 0.0], [1.0, 0.0]]", "true"), ("[[1.0, 0.0], [1.03, 0.0]]", "false")):
+        path.write_text(text.replace("[[0.0, 0.0], [25.0, 0.0]]", route).replace("loop = false", f"loop = {loop}"))
+        refused(path, "driver.waypoints: expected a route at least 0.05 m long", f"got {route}")
+    path.write_text(text.replace("[[0.0, 0.0], [25.0, 0.0]]", "[[1.0, 0.0], [1.03, 0.0]]").replace("false", "true"))
+    assert load_scenario(path).driver.settings.length_m == pytest.approx(0.06)
+    (tmp_path / "still.csv").write_text("x,y\n2.0,0.0\n2.0,0.0\n")
+    path.write_text(text.replace("waypoints = [[0.0, 0.0], [25.0, 0.0]]", 'path = "still.csv"'))
+    refused(path, "driver.path: expected a route at least 0.05 m long", "got [[2.0, 0.0], [2.0, 0.0]]")
+
+
 def test_a_route_along_the_hallways_loads_without_a_warning(write_scenario):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -279,6 +294,32 @@ def test_an_obstacle_that_appears_on_the_car_at_the_start_is_refused(write_scena
     assert "at_s = 0" in message and message.endswith(f"({shape.replace(chr(10), ', ')}), on the car")
 
 
+def test_obstacles_that_share_a_name_are_refused_naming_both(write_scenario):
+    # The world keeps one obstacle per name: the second "box" replaced the first at 2 s, and the first's end at 3 s
+    # took the second away; a crowd "people" puts "people.0" and "people.1" in the world.
+    box = disturbance("obstacle", at_s=1.0, duration_s=2.0, name='"box"', pose=FREE, radius_m=0.2)
+    again = disturbance("obstacle", at_s=2.0, name='"box"', pose="{ x = 20.0, y = 0.0 }", radius_m=0.2)
+    refused(
+        write_scenario(extra=box + again),
+        "disturbances[1].name: expected a name no other disturbance's obstacles take, got 'box', which puts an "
+        "obstacle 'box' in the world as disturbances[0] does",
+    )
+    crowd = disturbance(
+        "crowd", at_s=1.0, count=2, name='"people"', region="{ x = 20.0, y = 0.0, length_m = 4.0, width_m = 2.2 }"
+    )
+    person = disturbance("obstacle", at_s=2.0, name='"people.1"', pose=FREE, radius_m=0.2)
+    refused(
+        write_scenario(name="crowd", extra=crowd + person),
+        "disturbances[1].name:",
+        "in the world as disturbances[0] does",
+    )
+    default_names = disturbance("obstacle", at_s=1.0, pose=FREE, radius_m=0.2) * 2  # obstacle0 and obstacle1
+    assert [d.obstacle.name for d in load_scenario(write_scenario(name="ok", extra=default_names)).disturbances] == [
+        "obstacle0",
+        "obstacle1",
+    ]
+
+
 def test_an_obstacle_beside_the_car_or_after_the_start_is_accepted(write_scenario):
     # A 0.2 m circle at y = 0.36 m misses the body's side by 5 mm; the diamond's box around it (x from 0.41 m, y from
     # 0.12 m) overlaps the body's front left corner, the diamond does not (it is 0.205 m away in |dx| + |dy|).
@@ -314,12 +355,40 @@ def test_an_occlusion_of_the_whole_scan_and_a_reversed_one(write_scenario):
     )
 
 
+@pytest.mark.parametrize(
+    ("at_s", "region", "count", "most", "clear_of"),
+    [
+        (1.0, "{ x = 1000.0, y = 0.0, length_m = 3.0, width_m = 2.0 }", 3, 0, "clear of the walls in the world's"),
+        (1.0, "{ x = 10.0, y = 0.0, length_m = 3.0, width_m = 0.4 }", 3, 0, "clear of the walls in the world's"),
+        # 1 m x 2.2 m of hallway holds at most 11 disjoint circles of radius 0.25 m (its area over one's).
+        (0.0, "{ x = 0.5, y = 0.0, length_m = 1.0, width_m = 2.2 }", 40, 11, "clear of the walls and the car at"),
+    ],
+)
+def test_a_crowd_without_room_in_its_region_is_refused(write_scenario, at_s, region, count, most, clear_of):
+    path = write_scenario(extra=disturbance("crowd", at_s=at_s, count=count, radius_m=0.25, region=region))
+    expected = f"disturbances[0].count: expected a crowd that fits in its region, got {count} people of radius_m = 0.25"
+    message = refused(path, expected, clear_of)
+    assert int(re.search(r"of whom (\d+) found room", message)[1]) <= most
+    hallway = "{ x = 10.0, y = 0.0, length_m = 6.0, width_m = 2.2 }"
+    room = write_scenario(name="room", extra=disturbance("crowd", at_s=at_s, count=3, region=hallway))
+    assert load_scenario(room).disturbances[0].count == 3
+
+
 # The disturbances' other cross-field check names both keys.
 
 
 def test_a_disturbance_after_the_end_names_its_at_s_and_the_duration(write_scenario):
     path = write_scenario(extra=BRAKE + disturbance("brake", at_s=9.0))
-    refused(path, "disturbances[1].at_s: a brake at 9.0 s starts after the run ends (duration_s = 3.0)")
+    refused(path, "disturbances[1].at_s: a brake at 9.0 s starts after the run ends (duration_s = 3.0;")
+
+
+def test_a_disturbance_after_the_last_physics_step_is_refused_and_one_on_it_is_not(write_scenario):
+    # 3 s at 200 Hz: steps begin at 0, 0.005, ..., 2.995 s; a start at 2.999 s or 3 s would never begin.
+    for at_s in (2.999, 3.0):
+        path = write_scenario(extra=disturbance("kidnap", at_s=at_s, to=FREE))
+        refused(path, f"disturbances[0].at_s: a kidnap at {at_s} s starts after the run ends", "begins at 2.995 s")
+    last_step = write_scenario(name="last", extra=disturbance("kidnap", at_s=2.995, to=FREE))
+    assert load_scenario(last_step).disturbances[0].start == 2.995
 
 
 @pytest.mark.parametrize(
