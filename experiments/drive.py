@@ -116,7 +116,7 @@ class ScenarioDrive:
         self._warn = warn
         self._pending = list(scenario.disturbances)
         self.active = []
-        self._control_every = max(1, round(1.0 / (scenario.driver.control_hz * self.sim.dt)))
+        self._control_every = scenario.sim.physics_steps_per_control(scenario.driver.control_hz)
         self._steps = 0
         self.last_scan = None
 

@@ -35,7 +35,7 @@ wrong type is an error naming the file, the key and what was expected.
     [driver]                         # required
     kind = "pure_pursuit"            # pure_pursuit | wall_follower | scripted (see experiments.drivers)
     steer_on = "truth"               # the pose the driver steers on: "truth" or "estimate"
-    control_hz = 40.0
+    control_hz = 40.0                # commands per second; must divide sim.physics_hz
     # ... the driver's own keys
 
     [recording]
@@ -392,6 +392,10 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
     sim = _sim_config(top)
     filter_config = _filter_config(top.section("filter"), sim)
     driver = _driver(top.section("driver"), base_dir, sim.car)
+    try:
+        sim.physics_steps_per_control(driver.control_hz)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: driver.{exc}") from None
     recording = _recording(top.section("recording"), duration, sim.lidar)
     disturbances = [
         disturbance_from_table(d, i, lidar_range_max=sim.lidar.range_max)

@@ -55,6 +55,25 @@ class SimConfig:
                     f"a physics step, got {rate!r}"
                 )
 
+    def physics_steps_per_control(self, control_hz):
+        """The physics steps between two commands of a driver at ``control_hz`` (Hz).
+
+        Raises
+        ------
+        ValueError
+            Unless ``control_hz`` is a positive rate that divides ``physics_hz`` a whole number of times (a driver
+            commands at most once a physics step, so any other rate would silently run at another).
+        """
+        if not (isinstance(control_hz, (int, float)) and math.isfinite(control_hz) and control_hz > 0):
+            raise ValueError(f"control_hz: expected a positive rate, Hz, got {control_hz!r}")
+        ratio = self.physics_hz / control_hz
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(
+                f"control_hz: expected a rate that divides the physics rate ({self.physics_hz:g} Hz) a whole number "
+                f"of times, got {control_hz!r}"
+            )
+        return round(ratio)
+
 
 def _noise_generators(seed):
     """Independent generators for the lidar and the odometry noise, from one seed."""

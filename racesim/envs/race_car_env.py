@@ -145,15 +145,7 @@ class RaceCarEnv(gymnasium.Env):
             raise TypeError(f"sim_config must be a racesim.simulator.SimConfig, got {type(sim_config).__name__}")
         if not (isinstance(time_limit, (int, float)) and math.isfinite(time_limit) and time_limit > 0):
             raise ValueError(f"time_limit: expected a positive number of seconds, got {time_limit!r}")
-        if not (isinstance(control_hz, (int, float)) and math.isfinite(control_hz) and control_hz > 0):
-            raise ValueError(f"control_hz: expected a positive rate, Hz, got {control_hz!r}")
-        physics_hz = self.sim_config.physics_hz
-        ratio = physics_hz / control_hz
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise ValueError(
-                f"control_hz: expected a rate that divides the physics rate ({physics_hz} Hz) a whole number of times, "
-                f"got {control_hz!r}"
-            )
+        substeps = self.sim_config.physics_steps_per_control(control_hz)
         if render_window_m is not None and not (
             isinstance(render_window_m, (int, float)) and math.isfinite(render_window_m) and render_window_m > 0
         ):
@@ -162,8 +154,8 @@ class RaceCarEnv(gymnasium.Env):
         self._render_window_m = render_window_m
         self.time_limit = float(time_limit)
         self.control_hz = float(control_hz)
-        self._substeps = round(ratio)
-        self.step_duration = self._substeps / physics_hz
+        self._substeps = substeps
+        self.step_duration = self._substeps / self.sim_config.physics_hz
         self.metadata = {**type(self).metadata, "render_fps": self.control_hz}
 
         car, lidar = self.sim_config.car, self.sim_config.lidar

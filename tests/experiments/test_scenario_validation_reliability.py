@@ -404,3 +404,15 @@ def test_a_scenario_file_that_cannot_be_read_as_text_names_the_file(tmp_path, ma
     with pytest.raises(ScenarioError, match=expected) as caught:
         load_scenario(path)
     assert str(caught.value).startswith(f"{path}: ")
+
+
+@pytest.mark.parametrize("control_hz", [1000.0, 30.0])
+def test_a_driver_rate_the_physics_rate_does_not_divide_is_refused(write_scenario, control_hz):
+    # A driver commands at most once a physics step (200 Hz): 1000 Hz ran at 200 Hz, 30 Hz at 200 / 7 = 28.6 Hz.
+    path = write_scenario(extra=f"control_hz = {control_hz}\n")
+    refused(path, "driver.control_hz: expected a rate that divides the physics rate (200 Hz)", f"got {control_hz}")
+
+
+def test_a_driver_rate_that_divides_the_physics_rate_loads(write_scenario):
+    scenario = load_scenario(write_scenario(extra="control_hz = 50.0\n"))
+    assert scenario.sim.physics_steps_per_control(scenario.driver.control_hz) == 4
