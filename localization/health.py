@@ -15,14 +15,15 @@ being lost; nor does a scan with fewer than ``health_min_beams`` beams that agre
 is chance. While the pose is right almost every beam agrees; once it is wrong by more than the tolerance, beams
 pass through the walls the estimate is next to.
 
-:class:`LostDetector` smooths the score over ``health_time_constant`` seconds and compares it with the filter's
-own baseline: a much slower average (``health_baseline_time_constant``) of the smoothed health while the pose is
-not flagged. The pose is flagged lost when the smoothed health is below ``lost_below`` times the baseline on
-``lost_after_scans`` scans in a row, or at once on one scan below ``lost_at_once_below`` times it; it is found
-again when the smoothed health rises above ``found_above`` times the baseline, or after ``found_after_scans``
+:class:`LostDetector` smooths the score over ``health_time_constant`` seconds and compares it with the filter's own
+baseline: a much slower average (``health_baseline_time_constant``) of the smoothed health while the pose is not
+flagged, which starts at the first scan's health but at no less than ``health_baseline_start`` (a wrong initial pose
+would otherwise set the level). The pose is flagged lost when the smoothed health is below ``lost_below`` times the
+baseline on ``lost_after_scans`` scans in a row, or at once on one scan below ``lost_at_once_below`` times it; it is
+found again when the smoothed health rises above ``found_above`` times the baseline, or after ``found_after_scans``
 scans in a row above it (hysteresis, and evidence counted in scans: a log with a scan every second or more weighs
-each scan almost alone in the smoothing, and a smoothed health climbing back from the lost level would keep the
-flag up long after a relocalisation). A baseline rather than a fixed level, because the health of a well-tracked pose is
+each scan almost alone in the smoothing, and a smoothed health climbing back from the lost level would keep the flag
+up long after a relocalisation). A baseline rather than a fixed level, because the health of a well-tracked pose is
 near 1 in simulation and 0.9 on a real robot's map with its clutter and mapping errors: what says "lost" is a fall
 from what this map and this lidar give, as augmented MCL compares its fast and slow averages.
 
@@ -75,6 +76,15 @@ class HealthConfig:
     )
     health_baseline_time_constant: float = setting(
         20.0, "time constant of the baseline: the smoothed health's slow average while not lost", "s", above=0.0
+    )
+    health_baseline_start: float = setting(
+        0.9,
+        "the baseline starts at the first scan's health, or at this when that is lower: about the health of a "
+        "tracked pose on the real logs (their medians are 0.95 and 0.96), so that a wrong initial pose, whose first "
+        "scans pass through walls, is flagged lost instead of being the level a fall is measured from (0: the first "
+        "health, whatever it is)",
+        minimum=0.0,
+        maximum=1.0,
     )
     lost_below: float = setting(
         0.8,
@@ -275,14 +285,15 @@ class LostDetector:
 
         A NaN health (a scan without returns) leaves the averages and the verdict as they were. An average with
         time constant ``tau`` weighs a scan ``dt`` after the previous one by ``1 - exp(-dt / tau)``, so the
-        detector's delay is in seconds whatever the scan rate. The first health starts both averages.
+        detector's delay is in seconds whatever the scan rate. The first health starts both averages, the baseline
+        at ``health_baseline_start`` at least.
         """
         if math.isnan(health):
             return self.lost
         previous, self._last_stamp_s = self._last_stamp_s, stamp_s
         config = self.config
         if math.isnan(self.smoothed) or previous is None:
-            self.smoothed = self.baseline = health
+            self.smoothed, self.baseline = health, max(health, config.health_baseline_start)
             dt = 0.0
         else:
             dt = max(stamp_s - previous, 0.0)

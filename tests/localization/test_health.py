@@ -144,6 +144,17 @@ def test_a_sudden_fall_flags_at_once_and_the_smoothed_health_climbs_back_from_it
     assert not off.update(0.025, 0.3)
 
 
+@pytest.mark.parametrize(("start", "flagged"), [(0.9, True), (0.0, False)])
+def test_a_first_health_below_the_baseline_start_is_flagged_as_a_fall_from_it(start, flagged):
+    detector = LostDetector(HealthConfig(health_baseline_start=start))
+    # A wrong initial pose: 0.3 is below lost_at_once_below (0.5) x 0.9 = 0.45, lost at once; from a baseline of its
+    # own, 0.3 is no fall at all.
+    assert detector.update(0.0, 0.3) is flagged
+    assert detector.baseline == pytest.approx(max(0.3, start))
+    good = LostDetector(HealthConfig(health_baseline_start=start))
+    assert not good.update(0.0, 0.95) and good.baseline == 0.95  # a first health above it is the baseline
+
+
 def test_thresholds_out_of_order_are_refused():
     with pytest.raises(ValueError, match="lost_below <= found_above"):
         HealthConfig(lost_below=0.7, found_above=0.6)
