@@ -310,12 +310,17 @@ class ParticleFilter:
     def initialize_global(self) -> None:
         """Spread the particles uniformly over free space with uniform headings (global localisation).
 
-        With ``kld_sampling`` on, ``max_particles`` of them: a belief spread over the whole map needs them all.
+        With ``kld_sampling`` on, ``max_particles`` of them: a belief spread over the whole map needs them all. The
+        pose is lost until it is found, and with ``recovery = "health"`` the filter searches the whole map as after
+        a kidnap (and goes on for ``recovery_confirm_s`` once it is found): the first place the cloud gathers may be
+        a look-alike of the car's.
         """
         kld = self.config.kld
         count = kld.max_particles if kld.kld_sampling else self.config.num_particles
         with self._lock:
             self._set_particles(self.grid.sample_free_poses(count, self.rng))
+            self._detector.flag_lost()
+            self._searching = self._searching_elsewhere = self.config.recovery == "health"
 
     def set_particles(self, particles: Any, weights: Any = None) -> None:
         """Replace the particle set (e.g. to restore a saved belief).

@@ -110,8 +110,10 @@ def test_global_localisation_finds_the_pose_in_an_asymmetric_room(room, room_sen
     pf = ParticleFilter(grid, 3000, rng=np.random.default_rng(32), sensor_model=room_sensor)
     pf.initialize_global()
     assert np.hypot(*(pf.estimate()[:2] - truth[0, :2])) > 1.0  # a uniform cloud's mean is nowhere near
+    assert pf.lost  # until a search over the map, as after a kidnap, has found the pose
     errors = position_errors(drive(pf, range_method(grid, "exact"), truth, rng), truth)
     assert errors[-40:].max() < 0.1
+    assert not pf.lost
 
 
 def kidnapped_run(grid, sensor_model, recovery, seed, num_particles=1000, before=None, after=None, **settings):
