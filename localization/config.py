@@ -97,8 +97,8 @@ class FilterConfig:
     recovery: str = setting(
         "health",
         "how the filter relocalises: health (once the lost detector flags a pose far off, inject particles near "
-        "the estimate, then over the whole map, until it is found), augmented (Probabilistic Robotics' augmented "
-        "MCL on the scan likelihood) or off",
+        "the estimate, then over the whole map, until it is found and for recovery_confirm_s after), augmented "
+        "(Probabilistic Robotics' augmented MCL on the scan likelihood) or off",
         choices=RECOVERY_MODES,
     )
     recovery_rate: float = setting(
