@@ -589,7 +589,8 @@ class ParticleFilter:
         kld = self.config.kld
         systematic_kld = kld.kld_sampling and self.config.resampling.resampler == "systematic"
         if systematic_kld and (inject_probability == 0 or confirming):
-            # Tracking, the common case: draw only the particles KLD keeps, not max_particles of them.
+            # Tracking, the common case, or confirming a pose found: draw only the particles KLD keeps for the
+            # cloud, not max_particles of them.
             kept = kld_systematic_resample(self._weights, self._particles, self.rng, kld)
             particles = np.take(self._particles, kept, axis=0)
             guessed = None
