@@ -395,7 +395,7 @@ def scenario_from_table(table, source="<table>", base_dir=".", default_name="sce
     try:
         sim.physics_steps_per_control(driver.control_hz)
     except ValueError as exc:
-        raise ScenarioError(f"{source}: driver.{exc}") from None
+        raise ScenarioError(f"{source}: driver.{exc} (sim.physics_hz = {sim.physics_hz:g})") from None
     recording = _recording(top.section("recording"), duration, sim.lidar)
     disturbances = [
         disturbance_from_table(d, i, lidar_range_max=sim.lidar.range_max)
